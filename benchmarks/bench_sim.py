@@ -1,39 +1,120 @@
 """Closed-loop simulation speed of the default rig at 1 kHz control.
 
 Prints, in one process: the compile time and the simulated seconds per wall second (x real
-time) of one run, of a vmapped batch of seeds (aggregate), and the cost of one evaluation of
-the plant's forward dynamics, which sets the floor: a control period costs
-4 x substeps such evaluations. Run:
+time) of
 
-    python benchmarks/bench_sim.py [--cycles 5] [--batch 100] [--substeps 6]
+- one run, with the default adaptive sub-stepping and, as the baseline, with every period
+  at the fine sub-step count (the integration before adaptive sub-stepping);
+- a batch of seeds: ``jax.vmap`` on one device (baseline), and
+  :func:`ctrl.simulate.simulate_batch`, which splits the batch across the CPU cores shown as
+  devices (:mod:`ctrl.parallel`; this script shows one device per core, ``--devices``);
+- one evaluation of the plant's forward dynamics (a calm period costs 4 x coarse_substeps
+  such evaluations, a period near a reversal 4 x substeps).
+
+Every timed result is checked against the others first (same runs, same arithmetic).
+Run:
+
+    python benchmarks/bench_sim.py [--cycles 5] [--batch 100] [--devices N]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import sys
 import time
 
-import jax
-import jax.numpy as jnp
-import numpy as np
-
-import ident
-from ctrl.plant import plant_accel
-from ctrl.sensors import SensorConfig
-from ctrl.simulate import n_steps_of, simulate
-from ctrl.true_rig import default_collector, default_plant_config
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 
-def _timed(fn):
-    t0 = time.perf_counter()
-    out = jax.block_until_ready(fn())
-    return out, time.perf_counter() - t0
+def _args(argv):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cycles", type=int, default=5)
+    ap.add_argument("--batch", type=int, default=100)
+    ap.add_argument("--devices", type=int, default=None,
+                    help="CPU devices to show (default: one per core, at most 8)")
+    return ap.parse_args(argv)
 
 
-def bench_accel(cfg, n=2000):
-    """Wall time of one plant_accel evaluation inside a compiled loop [s]."""
+def main(argv=None):
+    args = _args(argv)
+    from experiments.host import ENV_DEVICES, configure_host_devices
+
+    if args.devices is not None:
+        os.environ[ENV_DEVICES] = str(args.devices)
+    configure_host_devices()  # before JAX starts
+
+    import dataclasses
+
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    import ident
+    from ctrl.plant import plant_accel, plant_substeps
+    from ctrl.sensors import SensorConfig
+    from ctrl.simulate import n_steps_of, simulate, simulate_batch
+    from ctrl.true_rig import default_collector, default_plant_config
+
+    def timed(fn):
+        t0 = time.perf_counter()
+        out = jax.block_until_ready(fn())
+        t1 = time.perf_counter()
+        out = jax.block_until_ready(fn())
+        t2 = time.perf_counter()
+        return out, t2 - t1, (t1 - t0) - (t2 - t1)
+
+    prof = ident.iso14242_walking()
+    cfg = default_plant_config()
+    fixed = dataclasses.replace(cfg, coarse_substeps=0)
+    ctl = default_collector(prof)
+    sens = SensorConfig.default()
+    chunk = n_steps_of(prof, 1)
+    sim_s = args.cycles * prof.period
+    print(f"devices: {jax.devices()}; {os.cpu_count()} CPUs")
+    print(f"sub-steps: {cfg.substeps} near reversals, {cfg.coarse_substeps} in calm periods "
+          f"(baseline: {fixed.substeps} in every period)")
+
+    def one(c, seed=0):
+        return simulate(c, ctl, prof, args.cycles, jax.random.PRNGKey(seed), sens,
+                        chunk_steps=chunk)
+
+    res, t_run, c_run = timed(lambda: one(cfg))
+    base, t_base, c_base = timed(lambda: one(fixed))
+    n_sub = np.asarray(jax.vmap(lambda q, qd: plant_substeps(cfg, q, qd))(res.q, res.qd))
+    dq = float(np.abs(np.asarray(res.q) - np.asarray(base.q)).max())
+    print(f"  adaptive vs fixed: mean {n_sub.mean():.2f} sub-steps per period, "
+          f"{(n_sub > cfg.coarse_substeps).mean():.1%} of periods fine; "
+          f"max |q difference| {dq:.2g} rad")
+    print(f"single run, fixed   : {sim_s / t_base:7.1f}x real time (compile {c_base:.1f} s)")
+    print(f"single run, adaptive: {sim_s / t_run:7.1f}x real time (compile {c_run:.1f} s), "
+          f"{t_base / t_run:.2f}x the fixed")
+
+    keys = jax.random.split(jax.random.PRNGKey(1), args.batch)
+    keys = keys.at[0].set(jax.random.PRNGKey(0))
+
+    def vmapped():
+        return jax.vmap(lambda k: simulate(cfg, ctl, prof, args.cycles, k, sens,
+                                           chunk_steps=chunk))(keys)
+
+    def split():
+        return simulate_batch(cfg, ctl, prof, args.cycles, keys, sens, chunk_steps=chunk)
+
+    rv, t_v, c_v = timed(vmapped)
+    rs, t_s, c_s = timed(split)
+    d_lane = float(np.abs(np.asarray(rv.tau[0]) - np.asarray(res.tau)).max())
+    d_split = float(np.abs(np.asarray(rv.tau) - np.asarray(rs.tau)).max())
+    print(f"  lane 0 vs the single run: max |tau difference| {d_lane:.3g} N m; "
+          f"split vs vmap: {d_split:.3g} N m")
+    agg_v, agg_s = args.batch * sim_s / t_v, args.batch * sim_s / t_s
+    print(f"batch of {args.batch}, vmap on one device : {agg_v:7.1f}x real time aggregate "
+          f"(compile {c_v:.1f} s)")
+    print(f"batch of {args.batch}, split over {len(jax.devices())} devices: {agg_s:7.1f}x "
+          f"real time aggregate (compile {c_s:.1f} s), {t_v / t_s:.2f}x the vmap")
+
     qd = jnp.array([1.0, 0.3, 0.2])
     tau = jnp.array([0.3, 0.3, 0.3])
+    n = 2000
 
     @jax.jit
     def loop(q):
@@ -41,60 +122,10 @@ def bench_accel(cfg, n=2000):
             0, n, lambda i, q: q + 1e-9 * plant_accel(cfg, q, qd, qd, tau, 1000.0)[0], q)
 
     q0 = jnp.array([0.1, 0.05, -0.05])
-    loop(q0).block_until_ready()
-    _, dt = _timed(lambda: loop(q0))
-    return dt / n
-
-
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cycles", type=int, default=5)
-    ap.add_argument("--batch", type=int, default=100)
-    ap.add_argument("--substeps", type=int, default=6)
-    args = ap.parse_args(argv)
-
-    prof = ident.iso14242_walking()
-    cfg = default_plant_config(substeps=args.substeps)
-    ctl = default_collector(prof)
-    sens = SensorConfig.default()
-    chunk = n_steps_of(prof, 1)
-    sim_s = args.cycles * prof.period
-    print(f"devices: {jax.devices()}, substeps {args.substeps}, "
-          f"{4 * args.substeps} dynamics evaluations per 1 ms control period")
-
-    def one(seed):
-        return simulate(cfg, ctl, prof, args.cycles, jax.random.PRNGKey(seed), sens,
-                        chunk_steps=chunk)
-
-    _, t_first = _timed(lambda: one(0))
-    res, t_run = _timed(lambda: one(0))
-    compile_s = t_first - t_run
-    print(f"single run: first call {t_first:.1f} s (compile ~{compile_s:.1f} s); "
-          f"{sim_s:.0f} s simulated in {t_run:.2f} s -> {sim_s / t_run:.2f}x real time")
-
-    keys = jax.random.split(jax.random.PRNGKey(0), args.batch)
-    keys = keys.at[0].set(jax.random.PRNGKey(0))
-
-    def batch():
-        return jax.vmap(lambda k: simulate(cfg, ctl, prof, args.cycles, k, sens,
-                                           chunk_steps=chunk))(keys)
-
-    _, tb_first = _timed(batch)
-    resb, tb_run = _timed(batch)
-    print(f"vmap over {args.batch} seeds: first call {tb_first:.1f} s (compile "
-          f"~{tb_first - tb_run:.1f} s); {args.batch * sim_s:.0f} s simulated in "
-          f"{tb_run:.2f} s -> {args.batch * sim_s / tb_run:.2f}x real time aggregate, "
-          f"{sim_s / tb_run:.3f}x per run")
-    # lane 0 has the single run's key: the same arithmetic, batched (rounding may differ)
-    diff = float(np.abs(np.asarray(resb.tau[0]) - np.asarray(res.tau)).max())
-    print(f"  lane 0 vs single run: max |tau difference| {diff:.3g} N m")
-
-    t_acc = bench_accel(cfg)
-    floor = 1e-3 / (4 * args.substeps * t_acc)
-    print(f"plant_accel: {t_acc * 1e6:.2f} us per evaluation -> at most {floor:.1f}x real "
-          f"time from the dynamics alone at this sub-step count")
-    print(f"target 500x real time: single run reaches {sim_s / t_run / 500:.3f} of it, the "
-          f"batch (aggregate) {args.batch * sim_s / tb_run / 500:.3f}")
+    _, t_acc, _ = timed(lambda: loop(q0))
+    print(f"plant_accel: {t_acc / n * 1e6:.2f} us per evaluation (one run)")
+    print(f"target 500x real time: single run {sim_s / t_run / 500:.3f} of it, the split "
+          f"batch (aggregate) {agg_s / 500:.3f}")
 
 
 if __name__ == "__main__":

@@ -31,7 +31,8 @@ The plant is richer than the model that identification fits, as a real rig is:
   over the period.
 
 Integration (:func:`plant_step`): the state (q, qd) in gait-angle coordinates is advanced by
-classical RK4 (order 4) with ``substeps`` equal sub-steps of the control period h = dt / n;
+classical RK4 (order 4) with n equal sub-steps of the control period, h = dt / n, n chosen
+per period (below);
 within a period torque and load are constant, so the right-hand side is smooth there and
 the method keeps its order (tested). The accelerations come from
 ``A(q) qdd = tau - b(q, qd, load)`` with A and b from one forward-mode pass through
@@ -42,14 +43,19 @@ z+ = z_ss + (z - z_ss) exp(-a h), a = sigma0 |v| / g(v) (first-order operator sp
 the bristle equation itself is stiff, a h reaches 10-100, and the exact update is stable for
 any a h).
 
-Why 6 sub-steps by default (h = 167 us): the stiffest mode of the linearised plant is the
-regularised screw Coulomb term at a screw passing through zero speed, with rate
+Adaptive sub-stepping (:func:`plant_substeps`): the stiffest mode of the linearised plant is
+the regularised screw Coulomb term at a screw passing through zero speed, with rate
 lambda = ((fc + fs) / sign_width) / I_reflected. An eigenvalue analysis of the default true
 rig along the ISO cycle (fc + fs up to 0.375 N m, sign_width 0.25 rad/s, reflected inertia
 at a screw 1.5e-4 kg m^2 at its lightest) gives max |lambda| = 1.1e4 1/s; classical RK4 is
 stable for h lambda < 2.78 on the negative real axis, so at least 4 sub-steps of 1 ms are
-needed, and 6 leave a factor 1.5 of margin. Against 24 sub-steps, 6 keep the screw angles
-within 1e-6 rad (0.02 encoder counts) over two closed-loop cycles (``docs/true-rig.md``).
+needed there, and ``substeps`` = 6 (h = 167 us) leave a factor 1.5 of margin. A few sign
+widths away from zero speed the slope is gone (tanh'(4) = 1.3e-3), so periods that start
+with every screw faster than ``coarse_speed`` (and the platforms turning, for the eq. 16
+smoothing) take ``coarse_substeps`` = 1: 88 % of the periods of a closed-loop ISO cycle,
+1.6 sub-steps per period on average instead of 6. Against 24 fixed sub-steps over two
+closed-loop cycles the screw angles agree within 1.1e-6 rad (0.02 encoder counts) either
+way, adaptive or 6 fixed (``docs/true-rig.md``; ``tests/test_substeps.py``).
 The eq. 16 friction (width 0.01 rad/s) has |lambda| of order 1e3 1/s.
 
 Logged truth per control sample k (see :class:`PlantSample`): q, qd at t_k (the state at
@@ -88,6 +94,8 @@ __all__ = [
     "plant_step",
     "plant_accel",
     "plant_integrate",
+    "plant_substeps",
+    "plant_readout",
     "screw_angles",
 ]
 
@@ -111,10 +119,17 @@ class PlantConfig:
         hydraulic_tau: () [s] time constant of the loading system's first-order lag (> 0).
         hydraulic_noise: () [N] stationary standard deviation of the load's deviation from
             the lagged reference.
+        coarse_speed: () [rad/s] a period is "calm" (integrated with ``coarse_substeps``)
+            when at its start every screw turns at least this fast (see
+            :func:`plant_substeps`).
+        coarse_omega: () [rad/s] ... and the platforms' angular speed |omega| is at least this.
         friction_law: ``"smooth"`` | ``"stribeck"`` | ``"lugre"`` (static), see module doc.
         delay: control delay [samples] >= 0 (static): the command computed at sample k is
             applied over [t_(k+delay), t_(k+delay+1)).
-        substeps: RK4 sub-steps per control period >= 1 (static).
+        substeps: RK4 sub-steps per control period >= 1 (static), used near reversals
+            (every period when ``coarse_substeps`` is 0).
+        coarse_substeps: RK4 sub-steps of a calm period, 1 <= coarse_substeps <= substeps,
+            or 0: every period gets ``substeps`` (static; must be 0 for ``"lugre"``).
     """
 
     params: Params
@@ -124,9 +139,12 @@ class PlantConfig:
     torque_limit: jax.Array
     hydraulic_tau: jax.Array
     hydraulic_noise: jax.Array
+    coarse_speed: jax.Array = 5.0  # noqa: RUF009 (a float leaf; converted by replace)
+    coarse_omega: jax.Array = 0.3  # noqa: RUF009
     friction_law: str = "stribeck"
     delay: int = 1
     substeps: int = 6
+    coarse_substeps: int = 0
 
     def __post_init__(self):
         if self.friction_law not in FRICTION_LAWS:
@@ -138,10 +156,17 @@ class PlantConfig:
         if not (isinstance(self.substeps, int) and self.substeps >= 1):
             raise ValueError(
                 f"PlantConfig.substeps: expected an integer >= 1, got {self.substeps!r}")
+        cs = self.coarse_substeps
+        if not (isinstance(cs, int) and 0 <= cs <= self.substeps):
+            raise ValueError(f"PlantConfig.coarse_substeps: expected an integer in 0.."
+                             f"{self.substeps} (substeps), got {cs!r}")
+        if cs and self.friction_law == "lugre":
+            raise ValueError("PlantConfig.coarse_substeps: must be 0 with friction_law "
+                             "'lugre' (the bristle mode is stiff at every speed)")
 
     def replace(self, **changes) -> PlantConfig:
         """A copy with fields changed; numeric fields are converted to float64 arrays."""
-        static = {"params", "friction_law", "delay", "substeps"}
+        static = {"params", "friction_law", "delay", "substeps", "coarse_substeps"}
         unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
         if unknown:
             raise ValueError(f"PlantConfig.replace: unknown field(s) {sorted(unknown)}")
@@ -163,8 +188,8 @@ class PlantConfig:
 jax.tree_util.register_dataclass(
     PlantConfig,
     data_fields=["params", "sign_width", "lugre_sigma0", "lugre_sigma1", "torque_limit",
-                 "hydraulic_tau", "hydraulic_noise"],
-    meta_fields=["friction_law", "delay", "substeps"],
+                 "hydraulic_tau", "hydraulic_noise", "coarse_speed", "coarse_omega"],
+    meta_fields=["friction_law", "delay", "substeps", "coarse_substeps"],
 )
 
 
@@ -312,6 +337,38 @@ def plant_integrate(cfg: PlantConfig, q, qd, z, tau, load, dt, n_sub):
     return q1, qd1, z1, qdd0
 
 
+def plant_substeps(cfg: PlantConfig, q, qd):
+    """RK4 sub-steps () int for the period starting at (q, qd): adaptive sub-stepping.
+
+    The plant is stiff only near reversals: the regularised Coulomb terms have slope
+    fc / width at zero speed and practically none beyond a few widths (tanh' (4) = 1.3e-3).
+    A period is *calm* when at its start every screw rate satisfies
+    |theta-dot_i| >= ``coarse_speed`` and the platforms' angular speed |omega| >=
+    ``coarse_omega``; a calm period is integrated with ``coarse_substeps`` sub-steps, any
+    other with ``substeps``. With ``coarse_substeps`` = 0 every period gets ``substeps``.
+
+    The thresholds of :func:`ctrl.true_rig.default_plant_config` and the accuracy they give
+    are in ``docs/true-rig.md`` (section Sub-steps).
+    """
+    return plant_readout(cfg, q, qd)[1]
+
+
+def plant_readout(cfg: PlantConfig, q, qd):
+    """Screw angles (3,) [rad] at q and the sub-step count of :func:`plant_substeps`.
+
+    One kinematics evaluation serves both (the encoders read the screw angles at the start of
+    the period whose sub-steps are being chosen).
+    """
+    k = kinematics(cfg.params, q, qd, jnp.zeros_like(q))
+    s = 2 * jnp.pi / cfg.params.screw_lead
+    theta = s * k.L[..., 0, :]
+    if cfg.coarse_substeps == 0:
+        return theta, jnp.asarray(cfg.substeps, dtype=jnp.int32)
+    calm = (jnp.min(jnp.abs(s * k.Ld)) >= cfg.coarse_speed) & (
+        jnp.sqrt(jnp.sum(k.omega**2)) >= cfg.coarse_omega)
+    return theta, jnp.where(calm, cfg.coarse_substeps, cfg.substeps).astype(jnp.int32)
+
+
 def plant_init(cfg: PlantConfig, q0, qd0, load0) -> PlantState:
     """Plant state at a reference start (q0, qd0): the rig is already running the cycle.
 
@@ -337,7 +394,7 @@ def plant_init(cfg: PlantConfig, q0, qd0, load0) -> PlantState:
                       pending=jnp.zeros((cfg.delay, 3)))
 
 
-def plant_step(cfg: PlantConfig, state: PlantState, tau_cmd, load_ref, key, dt):
+def plant_step(cfg: PlantConfig, state: PlantState, tau_cmd, load_ref, xi, dt, n_sub=None):
     """Advance the rig by one control period dt [s] with the command tau_cmd (3,) [N m].
 
     Args:
@@ -345,8 +402,11 @@ def plant_step(cfg: PlantConfig, state: PlantState, tau_cmd, load_ref, key, dt):
         state: plant state at t_k.
         tau_cmd: (3,) [N m] controller command computed at t_k.
         load_ref: () [N] the profile's load at t_k (the loading system's set point).
-        key: PRNG key of this period (hydraulic noise).
+        xi: () standard-normal draw of this period (the hydraulic noise), drawn by the
+            caller so that a run can draw all its periods at once.
         dt: [s] control period.
+        n_sub: () int, the period's sub-steps if already known (:func:`plant_readout`);
+            None: :func:`plant_substeps` of the state.
 
     Returns:
         (state at t_k+1, :class:`PlantSample` of the period).
@@ -357,11 +417,13 @@ def plant_step(cfg: PlantConfig, state: PlantState, tau_cmd, load_ref, key, dt):
     else:
         tau = state.pending[0]
         pending = jnp.concatenate([state.pending[1:], cmd[None]], axis=0)
+    if n_sub is None:
+        n_sub = plant_substeps(cfg, state.q, state.qd)
     q1, qd1, z1, qdd0 = plant_integrate(
-        cfg, state.q, state.qd, state.z, tau, state.load, dt, cfg.substeps)
+        cfg, state.q, state.qd, state.z, tau, state.load, dt, n_sub)
     decay = jnp.exp(-dt / cfg.hydraulic_tau)
     kick = cfg.hydraulic_noise * jnp.sqrt(-jnp.expm1(-2 * dt / cfg.hydraulic_tau))
-    load1 = load_ref + (state.load - load_ref) * decay + kick * jax.random.normal(key)
+    load1 = load_ref + (state.load - load_ref) * decay + kick * xi
     load1 = jnp.maximum(load1, 0.0)
     sample = PlantSample(q=state.q, qd=state.qd, qdd=qdd0, load=state.load, tau=tau, z=state.z)
     return PlantState(q=q1, qd=qd1, z=z1, load=load1, pending=pending), sample

@@ -37,7 +37,9 @@ from ctrl.types import Measurement
 __all__ = [
     "SensorConfig",
     "SensorState",
+    "SensorNoise",
     "sensors_init",
+    "draw_sensor_noise",
     "measure_state",
     "measure_torque",
     "quantise",
@@ -142,13 +144,45 @@ def quantise(theta, counts):
     return jnp.where(ideal, theta, jnp.round(theta / step) * step)
 
 
-def measure_state(cfg: SensorConfig, state: SensorState, key, theta, q, load, tau_prev, dt):
+class SensorNoise(NamedTuple):
+    """The standard-normal draws of one control sample (unit variance, dimensionless).
+
+    Drawn apart from their use (:func:`draw_sensor_noise`) so that a closed-loop run can draw
+    a whole chunk of samples at once, vectorised, outside its sequential loop: the same bits
+    as drawing them sample by sample, at a fraction of the cost.
+
+    Attributes:
+        att: (2, 3) AHRS white noise of platform 1 and 2 (FE, AA, IER).
+        load: () load-cell noise.
+        walk: (2, 3) AHRS bias random-walk increments.
+        torque: (3,) torque-measurement noise per motor.
+    """
+
+    att: jax.Array
+    load: jax.Array
+    walk: jax.Array
+    torque: jax.Array
+
+
+def draw_sensor_noise(key_state, key_torque) -> SensorNoise:
+    """The :class:`SensorNoise` of one sample from its state-sensor and torque keys."""
+    k_att, k_load, k_walk = jax.random.split(key_state, 3)
+    return SensorNoise(
+        att=jax.random.normal(k_att, (2, 3)),
+        load=jax.random.normal(k_load),
+        walk=jax.random.normal(k_walk, (2, 3)),
+        torque=jax.random.normal(key_torque, (3,)),
+    )
+
+
+def measure_state(cfg: SensorConfig, state: SensorState, noise: SensorNoise, theta, q, load,
+                  tau_prev, dt):
     """Sensor readings at a control sample, and the sensor state of the next sample.
 
     Args:
         cfg: sensor parameters.
         state: sensor state at this sample.
-        key: PRNG key of this sample.
+        noise: this sample's draws (:func:`draw_sensor_noise`).
         theta: (3,) [rad] true screw angles.
         q: (3,) [rad] true gait angles (both platforms share them).
         load: () [N] true axial load.
@@ -159,18 +193,17 @@ def measure_state(cfg: SensorConfig, state: SensorState, key, theta, q, load, ta
     Returns:
         (:class:`~ctrl.types.Measurement`, next :class:`SensorState`).
     """
-    k_att, k_load, k_walk = jax.random.split(key, 3)
-    att = q[None, :] + state.ahrs_bias + cfg.ahrs_noise * jax.random.normal(k_att, (2, 3))
+    att = q[None, :] + state.ahrs_bias + cfg.ahrs_noise * noise.att
     meas = Measurement(
         theta=quantise(theta, cfg.encoder_counts),
         attitude=att,
-        load=load + cfg.load_noise * jax.random.normal(k_load),
+        load=load + cfg.load_noise * noise.load,
         tau=tau_prev,
     )
-    bias = state.ahrs_bias + cfg.ahrs_bias_walk * jnp.sqrt(dt) * jax.random.normal(k_walk, (2, 3))
+    bias = state.ahrs_bias + cfg.ahrs_bias_walk * jnp.sqrt(dt) * noise.walk
     return meas, state._replace(ahrs_bias=bias)
 
 
-def measure_torque(cfg: SensorConfig, state: SensorState, key, tau):
-    """Measured motor torque (3,) [N m]: (1 + g_i) tau_i + white noise."""
-    return (1.0 + state.torque_gain) * tau + cfg.torque_noise * jax.random.normal(key, (3,))
+def measure_torque(cfg: SensorConfig, state: SensorState, noise: SensorNoise, tau):
+    """Measured motor torque (3,) [N m]: (1 + g_i) tau_i + white noise (``noise.torque``)."""
+    return (1.0 + state.torque_gain) * tau + cfg.torque_noise * noise.torque

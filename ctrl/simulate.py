@@ -32,12 +32,22 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from ctrl.plant import PlantConfig, PlantState, plant_init, plant_step, screw_angles
-from ctrl.sensors import SensorConfig, SensorState, measure_state, measure_torque, sensors_init
+from ctrl.parallel import batch_map
+from ctrl.plant import PlantConfig, PlantState, plant_init, plant_readout, plant_step, screw_angles
+from ctrl.sensors import (
+    SensorConfig,
+    SensorNoise,
+    SensorState,
+    draw_sensor_noise,
+    measure_state,
+    measure_torque,
+    sensors_init,
+)
 from ctrl.types import Controller, Measurement, Reference
 from ident.profiles import Profile
 
-__all__ = ["SimCarry", "SimResult", "sim_init", "sim_run", "simulate", "n_steps_of", "to_runlog"]
+__all__ = ["SimCarry", "SimResult", "sim_init", "sim_run", "simulate", "simulate_batch",
+           "n_steps_of", "to_runlog"]
 
 
 class SimCarry(NamedTuple):
@@ -84,6 +94,19 @@ class SimResult(NamedTuple):
     ref: Reference
 
 
+class _StepOut(NamedTuple):
+    """The state-dependent part of one :class:`SimResult` row (see there)."""
+
+    q: jax.Array
+    qd: jax.Array
+    qdd: jax.Array
+    load: jax.Array
+    tau: jax.Array
+    tau_cmd: jax.Array
+    z: jax.Array
+    meas: Measurement
+
+
 def _reference(profile: Profile, t) -> Reference:
     q, qd, qdd, load = profile(t)
     return Reference(q=q, qd=qd, qdd=qdd, load=load)
@@ -91,6 +114,12 @@ def _reference(profile: Profile, t) -> Reference:
 
 def _keys(key, k):
     return jax.random.split(jax.random.fold_in(key, k), 3)  # sensors, torque, hydraulics
+
+
+def _draws(key, k) -> tuple[SensorNoise, jax.Array]:
+    """Sample k's sensor draws and its hydraulic draw (), all from ``fold_in(key, k)``."""
+    k_s, k_t, k_h = _keys(key, k)
+    return draw_sensor_noise(k_s, k_t), jax.random.normal(k_h)
 
 
 def _split_run_key(key):
@@ -111,9 +140,9 @@ def sim_init(plant_cfg: PlantConfig, controller: Controller, profile: Profile, k
     ref0 = _reference(profile, jnp.asarray(0.0))
     x0 = plant_init(plant_cfg, ref0.q, ref0.qd, ref0.load)
     s0 = sensors_init(sensor_cfg, k_init)
-    k_s, _, _ = _keys(k_steps, 0)
+    noise0, _ = _draws(k_steps, 0)
     theta0, _ = screw_angles(plant_cfg.params, x0.q)
-    meas0, _ = measure_state(sensor_cfg, s0, k_s, theta0, x0.q, x0.load, jnp.zeros(3), dt)
+    meas0, _ = measure_state(sensor_cfg, s0, noise0, theta0, x0.q, x0.load, jnp.zeros(3), dt)
     return SimCarry(plant=x0, sensors=s0, ctrl=controller.init(ref0, meas0),
                     tau_meas=jnp.zeros(3))
 
@@ -138,22 +167,29 @@ def sim_run(plant_cfg: PlantConfig, controller: Controller, profile: Profile, ke
     dt = 1.0 / control_rate_hz
     _, k_steps = _split_run_key(key)
 
-    def step(c: SimCarry, k):
+    def step(c: SimCarry, xs):
+        k, ref, noise, xi = xs
         t = k / control_rate_hz
-        ref = _reference(profile, t)
-        k_s, k_t, k_h = _keys(k_steps, k)
-        theta, _ = screw_angles(plant_cfg.params, c.plant.q)
-        meas, sens = measure_state(sensor_cfg, c.sensors, k_s, theta, c.plant.q, c.plant.load,
+        theta, n_sub = plant_readout(plant_cfg, c.plant.q, c.plant.qd)
+        meas, sens = measure_state(sensor_cfg, c.sensors, noise, theta, c.plant.q, c.plant.load,
                                    c.tau_meas, dt)
         u, cs = controller.update(c.ctrl, t, meas, ref)
-        x1, smp = plant_step(plant_cfg, c.plant, u, ref.load, k_h, dt)
-        tau_meas = measure_torque(sensor_cfg, sens, k_t, smp.tau)
-        out = SimResult(t=t, q=smp.q, qd=smp.qd, qdd=smp.qdd, load=smp.load, tau=smp.tau,
-                        tau_cmd=u, z=smp.z, meas=meas._replace(tau=tau_meas), ref=ref)
+        x1, smp = plant_step(plant_cfg, c.plant, u, ref.load, xi, dt, n_sub)
+        tau_meas = measure_torque(sensor_cfg, sens, noise, smp.tau)
+        out = _StepOut(q=smp.q, qd=smp.qd, qdd=smp.qdd, load=smp.load, tau=smp.tau, tau_cmd=u,
+                       z=smp.z, meas=meas._replace(tau=tau_meas))
         return SimCarry(plant=x1, sensors=sens, ctrl=cs, tau_meas=tau_meas), out
 
     ks = jnp.asarray(k0, dtype=jnp.int64) + jnp.arange(n_steps, dtype=jnp.int64)
-    return lax.scan(step, carry, ks)
+    ts = ks / control_rate_hz
+    # what does not depend on the state is computed for the whole chunk at once, vectorised,
+    # outside the sequential loop: the reference and every random draw (the same values as
+    # computing them sample by sample; the draws cost more than the plant when done per step)
+    refs = jax.vmap(lambda t: _reference(profile, t))(ts)
+    noise, xi = jax.vmap(lambda k: _draws(k_steps, k))(ks)
+    carry, out = lax.scan(step, carry, (ks, refs, noise, xi))
+    return carry, SimResult(t=ts, q=out.q, qd=out.qd, qdd=out.qdd, load=out.load, tau=out.tau,
+                            tau_cmd=out.tau_cmd, z=out.z, meas=out.meas, ref=refs)
 
 
 def n_steps_of(profile: Profile, n_cycles: float, control_rate_hz: float = 1000.0) -> int:
@@ -191,11 +227,17 @@ def simulate(plant_cfg: PlantConfig, controller: Controller, profile: Profile, n
     Returns:
         :class:`SimResult` with N = n_cycles * period * rate samples.
     """
+    return _chunked(sim_init, sim_run, plant_cfg, controller, profile, n_cycles, key, sensor_cfg,
+                    control_rate_hz, chunk_steps, on_chunk)
+
+
+def _chunked(init, run, plant_cfg, controller, profile, n_cycles, key, sensor_cfg,
+             control_rate_hz, chunk_steps, on_chunk):
     n = n_steps_of(profile, n_cycles, control_rate_hz)
-    carry = sim_init(plant_cfg, controller, profile, key, sensor_cfg, control_rate_hz)
+    carry = init(plant_cfg, controller, profile, key, sensor_cfg, control_rate_hz)
     if chunk_steps is None:
-        _, res = sim_run(plant_cfg, controller, profile, key, sensor_cfg, carry, 0, n,
-                         control_rate_hz)
+        _, res = run(plant_cfg, controller, profile, key, sensor_cfg, carry, 0, n,
+                     control_rate_hz)
         if on_chunk is not None:
             on_chunk(n, n)
         return res
@@ -203,14 +245,48 @@ def simulate(plant_cfg: PlantConfig, controller: Controller, profile: Profile, n
         raise ValueError(f"chunk_steps: expected an integer >= 1 or None, got {chunk_steps!r}")
     parts = []
     for k0 in range(0, n, chunk_steps):
-        carry, res = sim_run(plant_cfg, controller, profile, key, sensor_cfg, carry, k0,
-                             chunk_steps, control_rate_hz)
+        carry, res = run(plant_cfg, controller, profile, key, sensor_cfg, carry, k0,
+                         chunk_steps, control_rate_hz)
         parts.append(res)
         if on_chunk is not None:
             on_chunk(min(k0 + chunk_steps, n), n)
     axis = np.ndim(parts[0].t) - 1  # the time axis (after any vmap batch axes)
     return jax.tree.map(
         lambda *xs: lax.slice_in_dim(jnp.concatenate(xs, axis=axis), 0, n, axis=axis), *parts)
+
+
+@functools.partial(jax.jit, static_argnames=("controller", "control_rate_hz"))
+def _sim_init_batch(plant_cfg, controller, profile, keys, sensor_cfg, control_rate_hz=1000.0):
+    return batch_map(lambda k: sim_init(plant_cfg, controller, profile, k, sensor_cfg,
+                                        control_rate_hz), keys)
+
+
+@functools.partial(jax.jit, static_argnames=("controller", "n_steps", "control_rate_hz"))
+def _sim_run_batch(plant_cfg, controller, profile, keys, sensor_cfg, carry, k0, n_steps,
+                   control_rate_hz=1000.0):
+    return batch_map(lambda k, c: sim_run(plant_cfg, controller, profile, k, sensor_cfg, c, k0,
+                                          n_steps, control_rate_hz), keys, carry)
+
+
+def simulate_batch(plant_cfg: PlantConfig, controller: Controller, profile: Profile, n_cycles,
+                   keys, sensor_cfg: SensorConfig, control_rate_hz: float = 1000.0, *,
+                   chunk_steps: int | None = None,
+                   on_chunk: Callable[[int, int], None] | None = None) -> SimResult:
+    """:func:`simulate` for a batch of keys (B, 2): one run per key, split across devices.
+
+    The runs are those of ``jax.vmap`` over :func:`simulate` (the same per-run arithmetic),
+    with the batch divided among the local devices by :func:`ctrl.parallel.batch_map`: on a
+    CPU shown as several devices (``hipsim`` and the benchmarks show one per core) the
+    slices run in parallel.
+
+    Returns:
+        :class:`SimResult` with leaves of shape (B, N, ...).
+    """
+    keys = jnp.asarray(keys)
+    if keys.ndim != 2:
+        raise ValueError(f"simulate_batch: expected keys of shape (B, 2), got {keys.shape}")
+    return _chunked(_sim_init_batch, _sim_run_batch, plant_cfg, controller, profile, n_cycles,
+                    keys, sensor_cfg, control_rate_hz, chunk_steps, on_chunk)
 
 
 def to_runlog(sim: SimResult, profile: Profile, *, seed: int | None, plant_cfg: PlantConfig,

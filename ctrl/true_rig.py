@@ -90,8 +90,20 @@ def default_true_params() -> Params:
 
 
 def default_plant_config(params: Params | None = None, friction_law: str = "stribeck",
-                         delay: int = 1, substeps: int = 6) -> PlantConfig:
-    """The default simulated rig (module docstring) around ``params`` (default: true rig)."""
+                         delay: int = 1, substeps: int = 6,
+                         coarse_substeps: int | None = None) -> PlantConfig:
+    """The default simulated rig (module docstring) around ``params`` (default: true rig).
+
+    Sub-stepping is adaptive (:func:`ctrl.plant.plant_substeps`): ``substeps`` near reversals,
+    ``coarse_substeps`` (default 1; 0 with ``"lugre"``, which needs ``substeps`` throughout)
+    in calm periods, which start with every screw above 5 rad/s = 4 sign widths + 4 rad/s of
+    margin for the speed a screw can lose within 1 ms (the ISO cycle's screw accelerations
+    reach 2.7e3 rad/s^2), and |omega| above 0.3 rad/s (eq. 16 smoothing: its stiffness
+    grows as 1 / |omega|).
+    """
+    if coarse_substeps is None:
+        coarse_substeps = 0 if friction_law == "lugre" else 1
+    coarse_substeps = min(coarse_substeps, substeps)
     return PlantConfig(
         params=default_true_params() if params is None else params,
         sign_width=jnp.asarray(0.25),
@@ -100,9 +112,12 @@ def default_plant_config(params: Params | None = None, friction_law: str = "stri
         torque_limit=jnp.asarray(3.8),
         hydraulic_tau=jnp.asarray(0.015),
         hydraulic_noise=jnp.asarray(20.0),
+        coarse_speed=jnp.asarray(5.0),
+        coarse_omega=jnp.asarray(0.3),
         friction_law=friction_law,
         delay=delay,
         substeps=substeps,
+        coarse_substeps=coarse_substeps,
     )
 
 

@@ -50,7 +50,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="friction law of the plant (default %(default)s)")
     p.add_argument("--delay", type=int, default=1, help="control delay [samples] (default 1)")
     p.add_argument("--substeps", type=int, default=6,
-                   help="RK4 sub-steps per control period (default 6)")
+                   help="RK4 sub-steps of a control period near a reversal (default 6)")
+    p.add_argument("--coarse-substeps", type=int, default=None,
+                   help="RK4 sub-steps of a calm period, away from reversals (default 1; "
+                        "0: --substeps in every period; lugre: always 0)")
     p.add_argument("--true-params", type=Path, default=None,
                    help="hipsim.params/1 JSON of the true rig (default: calibrated rig)")
     p.add_argument("--ideal-sensors", action="store_true",
@@ -87,6 +90,14 @@ def build(args):
     _check_int("warmup-cycles", args.warmup_cycles, 0)
     _check_int("delay", args.delay, 0)
     _check_int("substeps", args.substeps, 1)
+    if args.coarse_substeps is not None:
+        _check_int("coarse-substeps", args.coarse_substeps, 0)
+        if args.coarse_substeps > args.substeps:
+            raise ValueError(f"--coarse-substeps: expected at most --substeps "
+                             f"({args.substeps}), got {args.coarse_substeps}")
+        if args.coarse_substeps and args.friction == "lugre":
+            raise ValueError("--coarse-substeps: must be 0 with --friction lugre (the "
+                             "bristle mode is stiff at every speed)")
     for name in ("torque-noise", "ahrs-noise-deg", "load-noise", "hydraulic-noise"):
         _check_nonneg(name, getattr(args, name.replace("-", "_")))
     if not (math.isfinite(args.period) and args.period > 0):
@@ -99,7 +110,7 @@ def build(args):
         params = default_true_params()
         params_src = "ctrl.true_rig.default_true_params()"
     plant = default_plant_config(params, friction_law=args.friction, delay=args.delay,
-                                 substeps=args.substeps)
+                                 substeps=args.substeps, coarse_substeps=args.coarse_substeps)
     if args.hydraulic_noise is not None:
         plant = plant.replace(hydraulic_noise=args.hydraulic_noise)
     if args.ideal_sensors:
@@ -140,6 +151,8 @@ def _argv_of(args) -> list[str]:
            "--cycles", str(args.cycles), "--warmup-cycles", str(args.warmup_cycles),
            "--seed", str(args.seed), "--format", args.format, "--friction", args.friction,
            "--delay", str(args.delay), "--substeps", str(args.substeps)]
+    if args.coarse_substeps is not None:
+        out += ["--coarse-substeps", str(args.coarse_substeps)]
     if args.true_params is not None:
         out += ["--true-params", str(args.true_params)]
     if args.ideal_sensors:

@@ -53,6 +53,7 @@ from ctrl import controllers as C
 from ctrl.estimators import screw_jacobian
 from ctrl.gains import GainDesign, design_gains
 from ctrl.metrics import TrackingMetrics, metrics_from_sim, tracking_metrics
+from ctrl.parallel import batch_map
 from ctrl.plant import PlantConfig
 from ctrl.sensors import SensorConfig
 from ctrl.simulate import n_steps_of, sim_init, sim_run
@@ -183,14 +184,14 @@ def _variants_init(st, identified, plant, profile, key, sensors):
 @functools.partial(jax.jit, static_argnames=("st", "n_steps"))
 def _variants_chunk(st, identified, plant, profile, key, sensors, carry, k0, n_steps):
     bank = _bank(st, identified, plant.params)
-    return jax.vmap(lambda c: sim_run(plant, bank, profile, key, sensors, c, k0, n_steps,
-                                      _rate(st)))(carry)
+    return batch_map(lambda c: sim_run(plant, bank, profile, key, sensors, c, k0, n_steps,
+                                       _rate(st)), carry)
 
 
 @functools.partial(jax.jit, static_argnames="st")
 def _draws_init(st, draws, plant, profile, key, sensors):
-    return jax.vmap(lambda p: sim_init(plant, C.augmented_friction(p, st.design), profile, key,
-                                       sensors, _rate(st)))(draws)
+    return batch_map(lambda p: sim_init(plant, C.augmented_friction(p, st.design), profile,
+                                        key, sensors, _rate(st)), draws)
 
 
 @functools.partial(jax.jit, static_argnames=("st", "n_steps"))
@@ -200,7 +201,7 @@ def _draws_chunk(st, draws, plant, profile, key, sensors, carry, k0, n_steps):
                        k0, n_steps, _rate(st))
         return c, (r.q, r.tau)
 
-    return jax.vmap(lane)(draws, carry)
+    return batch_map(lane, draws, carry)
 
 
 def _chunked(init, chunk, n, stage, progress):

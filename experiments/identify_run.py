@@ -231,9 +231,10 @@ def _plant_of(meta, true):
     pd = extra.get("plant") or {}
     plant = default_plant_config(true, friction_law=pd.get("friction_law", "stribeck"),
                                  delay=int(pd.get("delay", 1)),
-                                 substeps=int(pd.get("substeps", 6)))
+                                 substeps=int(pd.get("substeps", 6)),
+                                 coarse_substeps=int(pd.get("coarse_substeps", 0)))
     for k in ("sign_width", "torque_limit", "hydraulic_tau", "hydraulic_noise", "lugre_sigma0",
-              "lugre_sigma1"):
+              "lugre_sigma1", "coarse_speed", "coarse_omega"):
         if k in pd:
             plant = plant.replace(**{k: pd[k]})
     sensors = SensorConfig.make(**extra["sensors"]) if "sensors" in extra else \

@@ -102,6 +102,8 @@ def test_true_params_file_and_parquet(tmp_path):
     (["--torque-noise", "-0.1"], "--torque-noise"),
     (["--true-params", "/nonexistent/rig.json"], "rig.json"),
     (["--profile", "no-such-profile"], "no-such-profile"),
+    (["--coarse-substeps", "7"], "--coarse-substeps"),
+    (["--coarse-substeps", "1", "--friction", "lugre"], "--coarse-substeps"),
 ])
 def test_bad_arguments(tmp_path, capsys, args, needle):
     out = tmp_path / "x"
