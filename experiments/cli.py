@@ -37,6 +37,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from experiments.host import enable_compile_cache
+
+    enable_compile_cache()  # compiled programs are reused across runs (HIPSIM_COMPILE_CACHE)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

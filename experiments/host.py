@@ -9,10 +9,14 @@ the ``hipsim`` commands do not).
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
-__all__ = ["ENV_DEVICES", "host_devices_flag", "configure_host_devices"]
+__all__ = ["ENV_CACHE", "ENV_DEVICES", "compile_cache_dir", "enable_compile_cache",
+           "host_devices_flag", "configure_host_devices"]
 
 ENV_DEVICES = "HIPSIM_HOST_DEVICES"
+ENV_CACHE = "HIPSIM_COMPILE_CACHE"
+_CACHE_OFF = ("", "0", "off", "no", "false", "none")
 _FLAG = "--xla_force_host_platform_device_count"
 
 
@@ -53,3 +57,42 @@ def configure_host_devices(environ=None) -> int | None:
     flag = host_devices_flag(n)
     env["XLA_FLAGS"] = f"{flags} {flag}".strip()
     return int(flag.rsplit("=", 1)[1])
+
+
+def compile_cache_dir(environ=None) -> Path | None:
+    """Where the ``hipsim`` commands keep compiled XLA programs, or None (cache off).
+
+    ``HIPSIM_COMPILE_CACHE``: a folder, or ``off`` (also 0, no, false, none, empty). Default:
+    ``$XDG_CACHE_HOME/hipsim/xla`` (``~/.cache/hipsim/xla``).
+    """
+    env = os.environ if environ is None else environ
+    raw = env.get(ENV_CACHE)
+    if raw is not None:
+        return None if raw.strip().lower() in _CACHE_OFF else Path(raw).expanduser()
+    base = env.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "hipsim" / "xla"
+
+
+def enable_compile_cache(environ=None) -> Path | None:
+    """Turn on JAX's persistent compilation cache in :func:`compile_cache_dir`.
+
+    Most of a cold ``hipsim`` command is XLA compiling the closed loop and the fits; with the
+    cache a later process loads those programs instead (the cache is keyed on the program,
+    the JAX version and the machine, so a stale entry is never used). Imports JAX.
+
+    Returns:
+        The folder in use, or None when the cache is off or the folder cannot be created
+        (then the commands compile as usual).
+    """
+    d = compile_cache_dir(environ)
+    if d is None:
+        return None
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", str(d))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    return d

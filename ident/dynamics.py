@@ -153,7 +153,7 @@ def _scaled_unit_c(coef, v, width2):
     return _vscale(k, v)
 
 
-def _parts_c(params: Params, q, qd, qdd, load):
+def _parts_c_traced(params: Params, q, qd, qdd, load):
     """Every field of :class:`DynamicsResult` as a tuple of 3 per-screw batch arrays."""
     k = _kinematics_c(params, q, qd, qdd)
     c = _constants(params, _batch_shape(q, qd, qdd, load))
@@ -219,6 +219,10 @@ def _parts_c(params: Params, q, qd, qdd, load):
                        out["friction"])
     return out
 
+
+
+# traced once per argument signature (see ident.kinematics._kinematics_c); XLA inlines it
+_parts_c = jax.jit(_parts_c_traced)
 
 def _screw_array(parts, shape):
     """Per-screw component tuples -> (..., 3) arrays."""

@@ -255,7 +255,7 @@ def _geometry_constants(params: Params, shape):
             "c": [(b[5 + 4 * i], b[6 + 4 * i]) for i in range(3)]}
 
 
-def _kinematics_c(params: Params, q, qd, qdd) -> _KinC:
+def _kinematics_c_traced(params: Params, q, qd, qdd) -> _KinC:
     """Inverse kinematics (eqs. 2-6) in component form, no checks (the hot path).
 
     Two groups of values are materialised once with :func:`fuse_outputs` because every
@@ -333,6 +333,13 @@ def _kinematics_c(params: Params, q, qd, qdd) -> _KinC:
             e_ddot=e_ddot, omega_l=tcross(e, e_dot), omega_l_dot=tcross(e, e_ddot),
         ))
     return _KinC(R=R, G=G, omega=omega, omega_dot=omega_dot, legs=tuple(legs))
+
+
+# jitted so that a program calling the kinematics many times (the plant's RK4 stages, the
+# controllers, the sensors) traces its Python once per argument signature: the component form
+# is thousands of scalar operations, about 0.1 s of tracing per call otherwise. XLA inlines
+# the call, so the compiled code is that of the unjitted function.
+_kinematics_c = jax.jit(_kinematics_c_traced)
 
 
 def _stack_rows(rows):

@@ -1,7 +1,12 @@
 """Test configuration: float64 everywhere, a seeded key, warnings are errors (pyproject)."""
 
+import os
+
 import jax
 import pytest
+
+# the hipsim commands called in-process keep no compilation cache (tests are hermetic)
+os.environ.setdefault("HIPSIM_COMPILE_CACHE", "off")
 
 jax.config.update("jax_enable_x64", True)
 
