@@ -232,8 +232,10 @@ def test_feedforward_table(fit, tmp_path):
     assert tab.shape == (50, 9)
     np.testing.assert_array_equal(tab[:, 0], np.arange(50) / 50)
     q, qd, qdd, f = prof(jnp.asarray(tab[:, 1]))
-    # repr floats read back exactly: the table holds the float64 torques bit for bit
-    np.testing.assert_array_equal(tab[:, 6:], np.asarray(predict_torque(fit.params, q, qd, qdd, f)))
+    # the table's float64 torques against the jitted torque at the read-back times: a few
+    # ulp of ~0.5 N m (1e-15), since XLA may vectorise a batch of another size differently
+    np.testing.assert_allclose(tab[:, 6:], np.asarray(predict_torque(fit.params, q, qd, qdd, f)),
+                               rtol=0, atol=1e-15)
     # and they are the checked inverse dynamics' (a separately compiled program: XLA may
     # re-associate sums, a few ulp of ~0.5 N m)
     tau = np.asarray(inverse_dynamics(fit.params, q, qd, qdd, f).tau)
