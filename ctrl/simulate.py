@@ -94,19 +94,6 @@ class SimResult(NamedTuple):
     ref: Reference
 
 
-class _StepOut(NamedTuple):
-    """The state-dependent part of one :class:`SimResult` row (see there)."""
-
-    q: jax.Array
-    qd: jax.Array
-    qdd: jax.Array
-    load: jax.Array
-    tau: jax.Array
-    tau_cmd: jax.Array
-    z: jax.Array
-    meas: Measurement
-
-
 def _reference(profile: Profile, t) -> Reference:
     q, qd, qdd, load = profile(t)
     return Reference(q=q, qd=qd, qdd=qdd, load=load)
@@ -176,8 +163,9 @@ def sim_run(plant_cfg: PlantConfig, controller: Controller, profile: Profile, ke
         u, cs = controller.update(c.ctrl, t, meas, ref)
         x1, smp = plant_step(plant_cfg, c.plant, u, ref.load, xi, dt, n_sub)
         tau_meas = measure_torque(sensor_cfg, sens, noise, smp.tau)
-        out = _StepOut(q=smp.q, qd=smp.qd, qdd=smp.qdd, load=smp.load, tau=smp.tau, tau_cmd=u,
-                       z=smp.z, meas=meas._replace(tau=tau_meas))
+        # t and ref are inputs of the chunk (None: empty leaves), filled in after the scan
+        out = SimResult(t=None, q=smp.q, qd=smp.qd, qdd=smp.qdd, load=smp.load, tau=smp.tau,
+                        tau_cmd=u, z=smp.z, meas=meas._replace(tau=tau_meas), ref=None)
         return SimCarry(plant=x1, sensors=sens, ctrl=cs, tau_meas=tau_meas), out
 
     ks = jnp.asarray(k0, dtype=jnp.int64) + jnp.arange(n_steps, dtype=jnp.int64)
@@ -188,8 +176,7 @@ def sim_run(plant_cfg: PlantConfig, controller: Controller, profile: Profile, ke
     refs = jax.vmap(lambda t: _reference(profile, t))(ts)
     noise, xi = jax.vmap(lambda k: _draws(k_steps, k))(ks)
     carry, out = lax.scan(step, carry, (ks, refs, noise, xi))
-    return carry, SimResult(t=ts, q=out.q, qd=out.qd, qdd=out.qdd, load=out.load, tau=out.tau,
-                            tau_cmd=out.tau_cmd, z=out.z, meas=out.meas, ref=refs)
+    return carry, out._replace(t=ts, ref=refs)
 
 
 def n_steps_of(profile: Profile, n_cycles: float, control_rate_hz: float = 1000.0) -> int:
