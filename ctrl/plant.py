@@ -313,27 +313,28 @@ def plant_integrate(cfg: PlantConfig, q, qd, z, tau, load, dt, n_sub):
     lp = _lugre_params(cfg.params, cfg) if lugre else None
 
     def body(j, carry):
+        # y0: (2, 3) state (q, qd) at the sub-step start, ye: the stage's evaluation point,
+        # acc: the weighted sum of the stage slopes (one array each: fewer small kernels)
         y0, ye, acc, z, v0, qdd0 = carry
         s = j % 4
         qdd, thd = plant_accel(cfg, ye[0], ye[1], z, tau, load)
-        k = (ye[1], qdd)
-        acc = (acc[0] + w[s] * k[0], acc[1] + w[s] * k[1])
+        k = jnp.stack([ye[1], qdd])
+        acc = acc + w[s] * k
         qdd0 = jnp.where(j == 0, qdd, qdd0)
         v0 = jnp.where(s == 0, thd, v0)
         last = s == 3
-        y1 = (y0[0] + h * acc[0], y0[1] + h * acc[1])
-        cn = c[(s + 1) % 4] * h
-        ye = (jnp.where(last, y1[0], y0[0] + cn * k[0]),
-              jnp.where(last, y1[1], y0[1] + cn * k[1]))
-        y0 = (jnp.where(last, y1[0], y0[0]), jnp.where(last, y1[1], y0[1]))
-        acc = (jnp.where(last, 0.0, acc[0]), jnp.where(last, 0.0, acc[1]))
+        y0 = jnp.where(last, y0 + h * acc, y0)
+        ye = jnp.where(last, y0, y0 + (c[(s + 1) % 4] * h) * k)
+        acc = jnp.where(last, 0.0, acc)
         if lugre:
             z = jnp.where(last, _lugre_update(z, v0, lp, h), z)
         return y0, ye, acc, z, v0, qdd0
 
     zero = jnp.zeros(3)
-    init = ((q, qd), (q, qd), (zero, zero), z, zero, zero)
-    (q1, qd1), _, _, z1, _, qdd0 = lax.fori_loop(0, 4 * n_sub, body, init)
+    y = jnp.stack([q, qd])
+    init = (y, y, jnp.zeros((2, 3)), z, zero, zero)
+    y1, _, _, z1, _, qdd0 = lax.fori_loop(0, 4 * n_sub, body, init)
+    q1, qd1 = y1[0], y1[1]
     return q1, qd1, z1, qdd0
 
 
