@@ -23,7 +23,14 @@ from ctrl.plant import PlantConfig, plant_readout, plant_substeps, screw_angles
 from ctrl.sensors import SensorConfig
 from ctrl.simulate import simulate
 from ctrl.true_rig import default_collector, default_plant_config
-from experiments.host import ENV_DEVICES, configure_host_devices, host_devices_flag
+from experiments.host import (
+    ENV_CACHE,
+    ENV_DEVICES,
+    compile_cache_dir,
+    configure_host_devices,
+    enable_compile_cache,
+    host_devices_flag,
+)
 from ident.kinematics import kinematics
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -104,6 +111,18 @@ def test_configure_host_devices():
         configure_host_devices({ENV_DEVICES: "two"})
     with pytest.raises(ValueError, match="integer >= 1"):
         host_devices_flag(0)
+
+
+def test_compile_cache_folder(tmp_path):
+    for off in ("off", "0", "No", " false ", "", "none"):
+        assert compile_cache_dir({ENV_CACHE: off}) is None
+        assert enable_compile_cache({ENV_CACHE: off}) is None
+    assert compile_cache_dir({ENV_CACHE: str(tmp_path / "c")}) == tmp_path / "c"
+    assert compile_cache_dir({"XDG_CACHE_HOME": str(tmp_path)}) == tmp_path / "hipsim" / "xla"
+    # a folder that cannot be created leaves the cache off instead of failing the command
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    assert enable_compile_cache({ENV_CACHE: str(blocker / "sub")}) is None
 
 
 _SPLIT = textwrap.dedent("""
