@@ -14,7 +14,7 @@ time) of
 Every timed result is checked against the others first (same runs, same arithmetic).
 Run:
 
-    python benchmarks/bench_sim.py [--cycles 5] [--batch 100] [--devices N]
+    python benchmarks/bench_sim.py [--cycles 5] [--batch 100] [--repeats 3] [--devices N]
 """
 
 from __future__ import annotations
@@ -31,6 +31,7 @@ def _args(argv):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cycles", type=int, default=5)
     ap.add_argument("--batch", type=int, default=100)
+    ap.add_argument("--repeats", type=int, default=3, help="timed calls, best kept")
     ap.add_argument("--devices", type=int, default=None,
                     help="CPU devices to show (default: one per core, at most 8)")
     return ap.parse_args(argv)
@@ -56,13 +57,17 @@ def main(argv=None):
     from ctrl.simulate import n_steps_of, simulate, simulate_batch
     from ctrl.true_rig import default_collector, default_plant_config
 
-    def timed(fn):
+    def timed(fn, repeats=args.repeats):
+        """(result, best wall time of ``repeats`` calls after the first, compile estimate)."""
         t0 = time.perf_counter()
         out = jax.block_until_ready(fn())
-        t1 = time.perf_counter()
-        out = jax.block_until_ready(fn())
-        t2 = time.perf_counter()
-        return out, t2 - t1, (t1 - t0) - (t2 - t1)
+        first = time.perf_counter() - t0
+        best = np.inf
+        for _ in range(repeats):
+            t1 = time.perf_counter()
+            out = jax.block_until_ready(fn())
+            best = min(best, time.perf_counter() - t1)
+        return out, best, first - best
 
     prof = ident.iso14242_walking()
     cfg = default_plant_config()
