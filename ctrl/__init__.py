@@ -27,7 +27,7 @@ from ctrl.gains import GainDesign, design_gains  # noqa: E402
 from ctrl.metrics import TrackingMetrics, metrics_from_sim, tracking_metrics  # noqa: E402
 from ctrl.plant import PlantConfig  # noqa: E402
 from ctrl.sensors import SensorConfig  # noqa: E402
-from ctrl.simulate import SimResult, simulate, to_runlog  # noqa: E402
+from ctrl.simulate import SimResult, simulate, simulate_batch, to_runlog  # noqa: E402
 from ctrl.true_rig import default_plant_config, default_true_params  # noqa: E402
 from ctrl.types import Controller, Measurement, Reference  # noqa: E402
 
@@ -55,6 +55,7 @@ __all__ = [
     "plain_pd",
     "plain_workspace_pd",
     "simulate",
+    "simulate_batch",
     "to_runlog",
     "tracking_metrics",
 ]
