@@ -12,7 +12,7 @@ import numpy as np
 
 from ident.fit_result import IdentCode
 from ident.params import Params
-from ident.params_io import ParamsFileError, params_from_json_dict
+from ident.params_io import ParamsFileError, check_keys, numeric_array, params_from_json_dict
 from ident.regressor import (
     IdentSpec,
     coordinate_names,
@@ -94,34 +94,11 @@ def _err(src, where, msg) -> FitFileError:
 
 
 def _keys(src, where, d, required):
-    if not isinstance(d, dict):
-        raise _err(src, where, f"expected a mapping, got {type(d).__name__}")
-    unknown = sorted(set(d) - set(required))
-    if unknown:
-        raise _err(src, where, f"unknown key(s) {unknown}; expected {list(required)}")
-    missing = [k for k in required if k not in d]
-    if missing:
-        raise _err(src, where, f"missing key(s) {missing}")
+    check_keys(src, where, d, required, error=FitFileError)
 
 
 def _num(src, where, v, shape=()):
-    def walk(x):
-        if isinstance(x, bool) or not isinstance(x, int | float | list):
-            raise _err(src, where, f"expected numbers, got {type(x).__name__} {x!r}")
-        if isinstance(x, list):
-            for y in x:
-                walk(y)
-
-    walk(v)
-    try:
-        a = np.asarray(v, dtype=np.float64)
-    except ValueError:
-        raise _err(src, where, f"ragged list {v!r}") from None
-    if a.shape != tuple(shape):
-        raise _err(src, where, f"expected shape {tuple(shape)}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise _err(src, where, f"expected finite numbers, got {v!r}")
-    return a
+    return numeric_array(src, where, v, shape, error=FitFileError)
 
 
 def _str(src, where, v):

@@ -155,25 +155,31 @@ def save_params(params: Params, path, overwrite: bool = False,
 # --------------------------------------------------------------------------- reading
 
 
-def _check_keys(source, where, d, required, optional=()):
+def check_keys(source, where, d, required, optional=(), error=ParamsFileError):
+    """Raise ``error("{source}: {where}: ...")`` unless ``d`` is a mapping with exactly the
+    ``required`` keys plus any of the ``optional`` ones (shared by the fit-file loader)."""
     if not isinstance(d, dict):
-        raise _err(source, where, f"expected a JSON object, got {type(d).__name__}")
+        raise error(f"{source}: {where}: expected a mapping (JSON object), got "
+                    f"{type(d).__name__}")
     unknown = sorted(set(d) - set(required) - set(optional))
     if unknown:
-        raise _err(source, where, f"unknown key(s) {unknown}; expected {list(required)}"
-                   + (f" (optional {list(optional)})" if optional else ""))
+        raise error(f"{source}: {where}: unknown key(s) {unknown}; expected {list(required)}"
+                    + (f" (optional {list(optional)})" if optional else ""))
     missing = [k for k in required if k not in d]
     if missing:
-        raise _err(source, where, f"missing key(s) {missing}")
+        raise error(f"{source}: {where}: missing key(s) {missing}")
 
 
-def _numeric_array(source, where, value, shape):
-    """Nested lists of numbers -> float64 array of the expected shape, or a clear error."""
+def numeric_array(source, where, value, shape=(), error=ParamsFileError):
+    """Nested lists of numbers -> float64 array of the expected shape, or
+    ``error("{source}: {where}: ...")`` (shared by the fit-file loader)."""
+
+    def fail(msg):
+        return error(f"{source}: {where}: {msg}")
 
     def walk(v):
         if isinstance(v, bool) or not isinstance(v, (int, float, list)):
-            raise _err(source, where,
-                       f"expected a number or a list of numbers, got {type(v).__name__} {v!r}")
+            raise fail(f"expected a number or a list of numbers, got {type(v).__name__} {v!r}")
         if isinstance(v, list):
             for x in v:
                 walk(x)
@@ -181,31 +187,33 @@ def _numeric_array(source, where, value, shape):
     walk(value)
     try:
         arr = np.asarray(value, dtype=np.float64)
-    except (ValueError, OverflowError):
-        raise _err(source, where, f"expected shape {shape}, got a ragged list {value!r}") from None
+    except OverflowError:
+        raise fail(f"expected finite numbers, got an integer beyond float64 in {value!r}") from None
+    except ValueError:
+        raise fail(f"expected shape {shape}, got a ragged list {value!r}") from None
     if arr.shape != tuple(shape):
-        raise _err(source, where, f"expected shape {tuple(shape)}, got {arr.shape} ({value!r})")
+        raise fail(f"expected shape {tuple(shape)}, got {arr.shape} ({value!r})")
     if not np.isfinite(arr).all():
-        raise _err(source, where, f"expected finite numbers, got {value!r}")
+        raise fail(f"expected finite numbers, got {value!r}")
     return arr
 
 
 def _conventions_from_json(source, d) -> Conventions:
     names = [f.name for f in dataclasses.fields(Conventions)]
-    _check_keys(source, "conventions", d, names)
+    check_keys(source, "conventions", d, names)
     kwargs = {}
     for f in dataclasses.fields(Conventions):
         v = d[f.name]
         where = f"conventions.{f.name}"
         if isinstance(f.default, tuple):
-            arr = _numeric_array(source, where, v, (len(f.default),))
+            arr = numeric_array(source, where, v, (len(f.default),))
             kwargs[f.name] = tuple(float(x) for x in arr)
         elif isinstance(f.default, str):
             if not isinstance(v, str):
                 raise _err(source, where, f"expected a string, got {v!r}")
             kwargs[f.name] = v
         else:
-            kwargs[f.name] = float(_numeric_array(source, where, v, ()))
+            kwargs[f.name] = float(numeric_array(source, where, v, ()))
     signs = kwargs["gait_signs"]
     if any(s not in (-1.0, 1.0) for s in signs):
         raise _err(source, "conventions.gait_signs", f"expected entries +1 or -1, got {signs}")
@@ -233,7 +241,7 @@ def params_from_json_dict(d, source: str = "<dict>") -> Params:
     Raises:
         ParamsFileError: naming ``source``, the field and what was expected.
     """
-    _check_keys(source, "top level", d, _TOP_REQUIRED, _TOP_OPTIONAL)
+    check_keys(source, "top level", d, _TOP_REQUIRED, _TOP_OPTIONAL)
     if d["schema"] != SCHEMA:
         raise _err(source, "schema", f"expected {SCHEMA!r}, got {d['schema']!r}")
     if d["units"] != "SI":
@@ -242,15 +250,15 @@ def params_from_json_dict(d, source: str = "<dict>") -> Params:
         raise _err(source, "description", f"expected a string, got {d['description']!r}")
     conv = _conventions_from_json(source, d["conventions"])
     fields = d["fields"]
-    _check_keys(source, "fields", fields, tuple(FIELD_DOCS))
+    check_keys(source, "fields", fields, tuple(FIELD_DOCS))
     leaves = {}
     for name, (unit, shape, _doc) in FIELD_DOCS.items():
         entry = fields[name]
         where = f"field {name!r}"
-        _check_keys(source, where, entry, _ENTRY_REQUIRED, _ENTRY_OPTIONAL)
+        check_keys(source, where, entry, _ENTRY_REQUIRED, _ENTRY_OPTIONAL)
         if entry["unit"] != unit:
             raise _err(source, where, f"expected unit {unit!r} (SI), got {entry['unit']!r}")
-        leaves[name] = _numeric_array(source, where, entry["value"], shape)
+        leaves[name] = numeric_array(source, where, entry["value"], shape)
     params = Params(**{k: jnp.asarray(v, dtype=jnp.float64) for k, v in leaves.items()},
                     conv=conv)
     validate_params(params, source=source)

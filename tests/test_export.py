@@ -180,6 +180,10 @@ def _tamper_nan(d):
     _first(d, "screw_inertia")["std"] = float("nan")
 
 
+def _tamper_huge_int(d):
+    _first(d, "screw_inertia")["std"] = 10**400  # valid JSON, no float64
+
+
 TAMPERS = [
     (_tamper_unknown_top, r"top level: unknown key\(s\) \['comment'\]"),
     (_tamper_unknown_entry_key, r"identified\[0\]: unknown key\(s\) \['confidence'\]"),
@@ -194,6 +198,7 @@ TAMPERS = [
     (_tamper_covariance, r"covariance.matrix: not symmetric"),
     (_tamper_code, r"result.code_name: 'DIVERGED' does not match code 0"),
     (_tamper_nan, r"\(screw_inertia\)\.std: expected finite numbers"),
+    (_tamper_huge_int, r"\(screw_inertia\)\.std: expected finite numbers, got an integer beyond"),
 ]
 
 
