@@ -232,10 +232,16 @@ class PlantSample(NamedTuple):
 
 def screw_angles(params: Params, q, qd=None):
     """Screw angles theta = 2 pi L_1 / p (..., 3) [rad] and rates [rad/s] of gait states."""
+    theta, thd, _ = _screw_kinematics(params, q, qd)
+    return theta, thd
+
+
+def _screw_kinematics(params: Params, q, qd=None):
+    """(theta, theta-dot, the KinematicsResult) of gait states (one kinematics evaluation)."""
     qd = jnp.zeros_like(q) if qd is None else qd
     k = kinematics(params, q, qd, jnp.zeros_like(q))
     s = 2 * jnp.pi / params.screw_lead
-    return s * k.L[..., 0, :], s * k.Ld
+    return s * k.L[..., 0, :], s * k.Ld, k
 
 
 def _lugre_params(params: Params, cfg: PlantConfig) -> fr.LuGreParams:
@@ -360,12 +366,10 @@ def plant_readout(cfg: PlantConfig, q, qd):
     One kinematics evaluation serves both (the encoders read the screw angles at the start of
     the period whose sub-steps are being chosen).
     """
-    k = kinematics(cfg.params, q, qd, jnp.zeros_like(q))
-    s = 2 * jnp.pi / cfg.params.screw_lead
-    theta = s * k.L[..., 0, :]
+    theta, thd, k = _screw_kinematics(cfg.params, q, qd)
     if cfg.coarse_substeps == 0:
         return theta, jnp.asarray(cfg.substeps, dtype=jnp.int32)
-    calm = (jnp.min(jnp.abs(s * k.Ld)) >= cfg.coarse_speed) & (
+    calm = (jnp.min(jnp.abs(thd)) >= cfg.coarse_speed) & (
         jnp.sqrt(jnp.sum(k.omega**2)) >= cfg.coarse_omega)
     return theta, jnp.where(calm, cfg.coarse_substeps, cfg.substeps).astype(jnp.int32)
 

@@ -99,13 +99,9 @@ def _reference(profile: Profile, t) -> Reference:
     return Reference(q=q, qd=qd, qdd=qdd, load=load)
 
 
-def _keys(key, k):
-    return jax.random.split(jax.random.fold_in(key, k), 3)  # sensors, torque, hydraulics
-
-
 def _draws(key, k) -> tuple[SensorNoise, jax.Array]:
     """Sample k's sensor draws and its hydraulic draw (), all from ``fold_in(key, k)``."""
-    k_s, k_t, k_h = _keys(key, k)
+    k_s, k_t, k_h = jax.random.split(jax.random.fold_in(key, k), 3)  # sensors, torque, load
     return draw_sensor_noise(k_s, k_t), jax.random.normal(k_h)
 
 
@@ -263,8 +259,9 @@ def simulate_batch(plant_cfg: PlantConfig, controller: Controller, profile: Prof
 
     The runs are those of ``jax.vmap`` over :func:`simulate` (the same per-run arithmetic),
     with the batch divided among the local devices by :func:`ctrl.parallel.batch_map`: on a
-    CPU shown as several devices (``hipsim`` and the benchmarks show one per core) the
-    slices run in parallel.
+    CPU shown as several devices (``experiments.host.configure_host_devices``, which
+    ``benchmarks/bench_sim.py`` calls) the slices run in parallel; with one device it is
+    ``vmap``.
 
     Returns:
         :class:`SimResult` with leaves of shape (B, N, ...).

@@ -103,7 +103,6 @@ def default_plant_config(params: Params | None = None, friction_law: str = "stri
     """
     if coarse_substeps is None:
         coarse_substeps = 0 if friction_law == "lugre" else 1
-    coarse_substeps = min(coarse_substeps, substeps)
     return PlantConfig(
         params=default_true_params() if params is None else params,
         sign_width=jnp.asarray(0.25),
@@ -112,8 +111,6 @@ def default_plant_config(params: Params | None = None, friction_law: str = "stri
         torque_limit=jnp.asarray(3.8),
         hydraulic_tau=jnp.asarray(0.015),
         hydraulic_noise=jnp.asarray(20.0),
-        coarse_speed=jnp.asarray(5.0),
-        coarse_omega=jnp.asarray(0.3),
         friction_law=friction_law,
         delay=delay,
         substeps=substeps,

@@ -92,12 +92,6 @@ def build(args):
     _check_int("substeps", args.substeps, 1)
     if args.coarse_substeps is not None:
         _check_int("coarse-substeps", args.coarse_substeps, 0)
-        if args.coarse_substeps > args.substeps:
-            raise ValueError(f"--coarse-substeps: expected at most --substeps "
-                             f"({args.substeps}), got {args.coarse_substeps}")
-        if args.coarse_substeps and args.friction == "lugre":
-            raise ValueError("--coarse-substeps: must be 0 with --friction lugre (the "
-                             "bristle mode is stiff at every speed)")
     for name in ("torque-noise", "ahrs-noise-deg", "load-noise", "hydraulic-noise"):
         _check_nonneg(name, getattr(args, name.replace("-", "_")))
     if not (math.isfinite(args.period) and args.period > 0):
@@ -109,8 +103,13 @@ def build(args):
     else:
         params = default_true_params()
         params_src = "ctrl.true_rig.default_true_params()"
-    plant = default_plant_config(params, friction_law=args.friction, delay=args.delay,
-                                 substeps=args.substeps, coarse_substeps=args.coarse_substeps)
+    try:  # PlantConfig checks how the sub-step counts fit together and with the law
+        plant = default_plant_config(params, friction_law=args.friction, delay=args.delay,
+                                     substeps=args.substeps,
+                                     coarse_substeps=args.coarse_substeps)
+    except ValueError as err:
+        raise ValueError(f"--substeps {args.substeps} / --coarse-substeps "
+                         f"{args.coarse_substeps} / --friction {args.friction}: {err}") from None
     if args.hydraulic_noise is not None:
         plant = plant.replace(hydraulic_noise=args.hydraulic_noise)
     if args.ideal_sensors:
