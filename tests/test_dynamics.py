@@ -314,20 +314,16 @@ def valid(states):
     return tuple(np.asarray(x) for x in states)
 
 
-def test_nan_state_is_rejected_naming_argument_and_index(params, valid):
-    q, qd, qdd, load = valid
-    q = q.copy()
-    q[3, 1] = np.nan
-    with pytest.raises(ValueError, match=r"q: non-finite value nan at index \(3, 1\)"):
-        inverse_dynamics(params, q, qd, qdd, load)
-
-
-def test_infinite_rate_is_rejected(params, valid):
-    q, qd, qdd, load = valid
-    qd = qd.copy()
-    qd[0, 2] = np.inf
-    with pytest.raises(ValueError, match=r"qd: non-finite value inf at index \(0, 2\)"):
-        inverse_dynamics(params, q, qd, qdd, load)
+@pytest.mark.parametrize("arg, index, bad, match", [
+    (0, (3, 1), np.nan, r"q: non-finite value nan at index \(3, 1\)"),
+    (1, (0, 2), np.inf, r"qd: non-finite value inf at index \(0, 2\)"),
+], ids=["nan_angle", "infinite_rate"])
+def test_non_finite_state_is_rejected_naming_argument_and_index(params, valid, arg, index, bad,
+                                                                 match):
+    args = [x.copy() for x in valid]
+    args[arg][index] = bad
+    with pytest.raises(ValueError, match=match):
+        inverse_dynamics(params, *args)
 
 
 def test_nan_torque_is_rejected_by_forward_dynamics(params, valid):
