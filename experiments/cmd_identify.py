@@ -1,9 +1,9 @@
 """``hipsim identify``: identify a log, validate, and write a run directory.
 
     hipsim identify DATASET --method wls [--method lm ...] --out RUN_DIR [--force]
-                    [--derivatives butter|kalman] [--cutoff-hz 20] [--holdout-cycles 2]
+                    [--derivatives butter|kalman] [--cutoff-hz auto|HZ] [--holdout-cycles 2]
                     [--no-validation-profile] [--model default|stribeck]
-                    [--prior-rel-std R] [--min-screw-speed W]
+                    [--prior-rel-std R] [--min-screw-speed 10] [--no-torque-gains]
 
 DATASET is a log (``log.csv``/``log.parquet``, or a directory holding exactly one ``log``
 table, e.g. the output of ``hipsim generate``). RUN_DIR gets ``params.json`` (the first
@@ -23,6 +23,19 @@ NAME = "identify"
 HELP = "identify the model parameters from a log and write params, report and plots"
 
 
+def _cutoff(text: str):
+    if text == "auto":
+        return "auto"
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected 'auto' or a number [Hz], got {text!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"expected a positive cutoff [Hz], got {text!r}")
+    return v
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("dataset", type=Path, help="log table, its stem, or a directory with log.*")
     p.add_argument("--method", action="append", choices=("ls", "wls", "lm", "adam"),
@@ -33,8 +46,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="replace an existing run directory of an earlier hipsim identify")
     p.add_argument("--derivatives", choices=("butter", "kalman"), default="butter",
                    help="derivative estimator (default %(default)s)")
-    p.add_argument("--cutoff-hz", type=float, default=20.0,
-                   help="smoothing cutoff [Hz] (default %(default)s)")
+    p.add_argument("--cutoff-hz", type=_cutoff, default="auto",
+                   help="smoothing cutoff [Hz], or 'auto': chosen by cross-validating the "
+                        "torque prediction over alternate cycles (default %(default)s)")
     p.add_argument("--holdout-cycles", type=int, default=2,
                    help="last cycles held out for validation (default %(default)s)")
     p.add_argument("--no-validation-profile", action="store_true",
@@ -46,9 +60,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "Stribeck excess)")
     p.add_argument("--prior-rel-std", type=float, default=None,
                    help="Gaussian prior on the base parameters, relative std (default none)")
-    p.add_argument("--min-screw-speed", type=float, default=0.0,
-                   help="fit only samples with every |screw rate| above this [rad/s] "
-                        "(default 0: all)")
+    p.add_argument("--min-screw-speed", type=float, default=10.0,
+                   help="fit only samples with every |screw rate| above this [rad/s]; the "
+                        "reversals, where the plant sticks and the Stribeck excess lives, are "
+                        "left out (default %(default)s; 0: all)")
+    p.add_argument("--no-torque-gains", action="store_true",
+                   help="do not rescale the three measured torques to a consistent "
+                        "calibration before fitting (ident.torque_gain)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -67,7 +85,10 @@ def run(args) -> int:
 
     methods = tuple(args.method or ["wls"])
     log_path = _log_path(Path(args.dataset))
-    n_stages = 3 + len(methods) + 2
+    from ident.cutoff import CUTOFF_CANDIDATES
+
+    n_stages = (3 + len(methods) + 2 + (len(CUTOFF_CANDIDATES) if args.cutoff_hz == "auto" else 0)
+                + (0 if args.no_torque_gains else 1))
     bar = None
     if not args.no_progress:
         from tqdm import tqdm
@@ -88,7 +109,7 @@ def run(args) -> int:
             holdout_cycles=args.holdout_cycles,
             validation_profile=None if args.no_validation_profile else args.validation_profile,
             progress=progress, model=args.model, prior_rel_std=args.prior_rel_std,
-            min_screw_speed=args.min_screw_speed)
+            min_screw_speed=args.min_screw_speed, torque_gains=not args.no_torque_gains)
     finally:
         if bar is not None:
             bar.close()

@@ -18,13 +18,14 @@ load, before anything runs.
     [identify]
     methods = ["wls", "adam"]      # ls | wls | lm | adam (first one feeds the controller)
     derivatives = "butter"         # butter | kalman
-    cutoff_hz = 20.0
+    cutoff_hz = "auto"             # [Hz], or "auto": cross-validated on the fitting cycles
     holdout_cycles = 2             # last cycles of the log kept for validation
     prior_rel_std = 0.0            # Gaussian prior on the nominal (CAD) values, relative std
                                    # (0 = no prior)
-    min_screw_speed = 5.0          # [rad/s] fit only samples where every screw turns faster:
+    min_screw_speed = 10.0         # [rad/s] fit only samples where every screw turns faster:
                                    # at velocity reversals the plant sticks (Stribeck), which
                                    # the fitted smooth-Coulomb model cannot represent
+    torque_gains = true            # make the three torque calibrations consistent first
 
     [control]
     profile = "iso14242-walking"
@@ -67,10 +68,11 @@ class GenerateConfig:
 class IdentifyConfig:
     methods: tuple[str, ...] = ("wls", "adam")
     derivatives: str = "butter"
-    cutoff_hz: float = 20.0
+    cutoff_hz: float | str = "auto"
     holdout_cycles: int = 2
     prior_rel_std: float = 0.0
-    min_screw_speed: float = 5.0
+    min_screw_speed: float = 10.0
+    torque_gains: bool = True
 
 
 @dataclass(frozen=True)
@@ -114,6 +116,12 @@ _FLOAT_LISTS: set[tuple[str, str]] = set()
 
 def _coerce(src, section, key, value, default):
     where = f"{src}: [{section}] {key}"
+    if (section, key) == ("identify", "cutoff_hz"):
+        if value == "auto":
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where}: expected a number [Hz] or \"auto\", got {value!r}")
+        return float(value)
     if (section, key) in _FLOAT_LISTS:
         ok = isinstance(value, list) and all(
             isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
@@ -164,7 +172,7 @@ def _validate(cfg: PipelineConfig, src: str) -> None:
     for m in i.methods:
         if m not in _METHODS:
             bad("identify", "methods", f"unknown method {m!r}; expected some of {list(_METHODS)}")
-    if not i.cutoff_hz > 0:
+    if i.cutoff_hz != "auto" and not i.cutoff_hz > 0:
         bad("identify", "cutoff_hz", f"expected > 0 Hz, got {i.cutoff_hz}")
     if i.holdout_cycles < 1 or i.holdout_cycles >= g.cycles:
         bad("identify", "holdout_cycles",

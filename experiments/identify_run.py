@@ -135,6 +135,8 @@ class IdentifyRun:
         notes: what was skipped or assumed, in words.
         config: plain-JSON description of the inputs and options.
         timings: stage -> wall seconds.
+        cutoff: :class:`ident.cutoff.CutoffChoice` when the cutoff was cross-validated.
+        gains: :class:`ident.torque_gain.TorqueGains` when the torques were rescaled.
     """
 
     methods: tuple[str, ...]
@@ -144,17 +146,14 @@ class IdentifyRun:
     notes: tuple[str, ...]
     config: dict
     timings: dict
+    cutoff: object = None
+    gains: object = None
 
 
 def _screw_speed_min(params, data) -> np.ndarray:
-    """(N,) [rad/s] min over the screws of |theta-dot| of ``data``'s motion."""
-    import jax.numpy as jnp
+    from ident.cutoff import screw_speed_min
 
-    from ident.kinematics import kinematics
-
-    k = kinematics(params, jnp.asarray(data.q), jnp.asarray(data.qd), jnp.asarray(data.qdd))
-    thd = 2 * np.pi * np.asarray(k.Ld) / float(params.screw_lead)
-    return np.min(np.abs(thd), axis=1)
+    return screw_speed_min(params, data)
 
 
 def _select(data, mask):
@@ -273,19 +272,22 @@ def _simulate_profile(meta, true, profile_name, period, cycles, seed):
 
 
 def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
-                     cutoff_hz: float = 20.0, holdout_cycles: int = 2,
+                     cutoff_hz: float | str = "auto", holdout_cycles: int = 2,
                      validation_profile: str | None = "sinusoid", nominal=None,
                      progress: Callable[[str], None] | None = None, *, model: str = "default",
                      prior_rel_std: float | None = None, min_screw_speed: float = 0.0,
                      reversal_speed: float = 5.0, validation_cycles: int = 2,
-                     validation_seed: int = 1) -> IdentifyRun:
+                     validation_seed: int = 1, torque_gains: bool = True,
+                     cutoff_candidates=None) -> IdentifyRun:
     """Identify a log with one or more methods and validate the fits (module docstring).
 
     Args:
         log: a :class:`~ident.logs.RunLog` or the path of a log (``.csv``/``.parquet``/stem).
         methods: non-empty sequence from ``ident.fit.METHODS``; the first is the main one.
         derivatives: "butter" or "kalman" (:func:`ident.signal.ident_data_from_log`).
-        cutoff_hz: [Hz] smoothing cutoff of the derivatives.
+        cutoff_hz: [Hz] smoothing cutoff of the derivatives, or ``"auto"``: chosen by
+            two-fold cross-validation of the torque prediction on the fitting cycles
+            (:func:`ident.cutoff.select_cutoff`, among ``cutoff_candidates``).
         holdout_cycles: last whole cycles kept out of the fit for validation (0: none).
         validation_profile: built-in profile of the different-profile validation run, or
             None to skip it (also skipped when the log has no ``true_params``).
@@ -299,6 +301,11 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
         reversal_speed: [rad/s] threshold of the "moving" validation NRMS.
         validation_cycles: cycles of the different-profile run (after one warm-up cycle).
         validation_seed: PRNG seed of that run.
+        torque_gains: first make the three torque measurements consistent
+            (:func:`ident.torque_gain.estimate_torque_gains` on the fitting samples; the same
+            scales are applied to the validation data).
+        cutoff_candidates: [Hz] cutoffs tried by ``"auto"`` (default
+            ``ident.cutoff.CUTOFF_CANDIDATES``).
 
     Returns:
         :class:`IdentifyRun`.
@@ -325,6 +332,11 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
             raise ValueError(f"method: expected one of {METHODS}, got {m!r}")
     if len(set(methods)) != len(methods):
         raise ValueError(f"methods: duplicate entries in {list(methods)}")
+    if not (cutoff_hz == "auto" or (isinstance(cutoff_hz, (int, float))
+                                    and not isinstance(cutoff_hz, bool)
+                                    and math.isfinite(cutoff_hz) and cutoff_hz > 0)):
+        raise ValueError(f"cutoff_hz: expected a positive number [Hz] or 'auto', got "
+                         f"{cutoff_hz!r}")
     if derivatives not in ("butter", "kalman"):
         raise ValueError(f"derivatives: expected 'butter' or 'kalman', got {derivatives!r}")
     if not (isinstance(holdout_cycles, int) and holdout_cycles >= 0):
@@ -351,6 +363,22 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
     train_log = log.slice_cycles(0, n_cyc - holdout_cycles) if holdout_cycles else log
     timings["read"] = time.perf_counter() - t0
 
+    cutoff_choice = None
+    if cutoff_hz == "auto":
+        from ident.cutoff import CUTOFF_CANDIDATES, select_cutoff
+
+        t0 = time.perf_counter()
+        cutoff_choice = select_cutoff(
+            train_log, nominal, CUTOFF_CANDIDATES if cutoff_candidates is None
+            else cutoff_candidates, method=derivatives, spec=model_spec("default")
+            if spec.nonlinear else spec, min_screw_speed=min_screw_speed,
+            progress=lambda label: say(f"cross-validating the derivative cutoff: {label}"))
+        cutoff_hz = cutoff_choice.cutoff_hz
+        notes.append(f"derivative cutoff {cutoff_hz:g} Hz chosen by cross-validation "
+                     f"({cutoff_choice.folds}; table below)")
+        timings["cutoff_cv"] = time.perf_counter() - t0
+    cutoff_hz = float(cutoff_hz)
+
     t0 = time.perf_counter()
     say(f"derivatives ({derivatives}, {cutoff_hz:g} Hz)")
 
@@ -370,6 +398,22 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
                      f"screw faster than {min_screw_speed:g} rad/s (velocity reversals excluded)")
         data = _select(data, keep)
     timings["derivatives"] = time.perf_counter() - t0
+    gains = None
+    if torque_gains:
+        from ident.torque_gain import apply_torque_gains, estimate_torque_gains
+
+        t0 = time.perf_counter()
+        say("torque gains")
+        gains = estimate_torque_gains(data, model_spec("default") if spec.nonlinear else spec,
+                                      nominal)
+        data = apply_torque_gains(data, gains)
+        if held is not None:
+            held = (apply_torque_gains(held[0], gains), held[1])
+        notes.append("measured torques rescaled by the relative gains "
+                     + ", ".join(f"{v:.5f} +- {e:.5f}" for v, e in zip(gains.scale, gains.std,
+                                                                      strict=True))
+                     + " (mean kept at 1; the fit's intervals are conditional on them)")
+        timings["torque_gains"] = time.perf_counter() - t0
     dhash = f"{log.content_hash()}:cycles[0:{n_cyc - holdout_cycles})"
 
     fits = {}
@@ -402,6 +446,8 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
                                  float(log.meta["profile"]["period_s"] or 1.0),
                                  validation_cycles, validation_seed)
         vd, vt = prep(vlog)
+        if gains is not None:
+            vd = apply_torque_gains(vd, gains)
         for m in methods:
             validation[m].append(_validate(fits[m], vd, vt, f"profile:{validation_profile}",
                                            reversal_speed))
@@ -436,12 +482,15 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
         "derivatives": derivatives, "cutoff_hz": float(cutoff_hz),
         "holdout_cycles": int(holdout_cycles), "validation_profile": validation_profile,
         "validation_cycles": int(validation_cycles), "validation_seed": int(validation_seed),
+        "cutoff_selection": None if cutoff_choice is None else cutoff_choice.to_json_dict(),
+        "torque_gains": None if gains is None else gains.to_json_dict(),
         "prior_rel_std": prior_rel_std, "min_screw_speed_rad_s": float(min_screw_speed),
         "reversal_speed_rad_s": float(reversal_speed), "n_fit_samples": data.n_samples,
         "nominal": nominal_src,
     }
     return IdentifyRun(methods=methods, fits=fits, validation=validation, truth=truth,
-                       notes=tuple(notes), config=config, timings=timings)
+                       notes=tuple(notes), config=config, timings=timings,
+                       cutoff=cutoff_choice, gains=gains)
 
 
 # --------------------------------------------------------------------------------- output
@@ -471,6 +520,19 @@ def _report(run: IdentifyRun, exports: dict) -> str:
              f"{run.config['n_fit_samples']} fitted samples.", ""]
     if run.notes:
         lines += ["## Notes", ""] + [f"- {n}" for n in run.notes] + [""]
+    if run.cutoff is not None:
+        lines += ["## Derivative cutoff (cross-validation)", "",
+                  f"{run.cutoff.folds}; samples as fitted (every screw faster than "
+                  f"{run.config['min_screw_speed_rad_s']:g} rad/s). `ident.cutoff` explains "
+                  "the trade-off.", "", "```", run.cutoff.table(), "```", ""]
+    if run.gains is not None:
+        g = run.gains
+        lines += ["## Torque gains", "",
+                  "Relative calibration of the three torque measurements "
+                  "(`ident.torque_gain`): tau_i is multiplied by scale_i before fitting; the "
+                  "mean scale is fixed at 1 (torque data cannot check the overall torque "
+                  "constant).", "", "| motor | scale | std |", "|---|---|---|"]
+        lines += [f"| {i + 1} | {g.scale[i]:.5f} | {g.std[i]:.5f} |" for i in range(3)] + [""]
     lines += ["## Validation (NRMS per screw)", "",
               f"'moving': samples with every screw faster than "
               f"{run.config['reversal_speed_rad_s']:g} rad/s (no velocity reversal).", "",

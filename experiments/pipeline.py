@@ -94,14 +94,17 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
         # 2. identification (+ validation on held-out cycles and another profile)
         t0 = time.perf_counter()
         methods = cfg.identify.methods
+        fc = cfg.identify.cutoff_hz
+        fc_text = "a cross-validated cutoff" if fc == "auto" else f"{fc:g} Hz"
         say(f"[2/4] identify: methods {', '.join(methods)}, derivatives "
-            f"{cfg.identify.derivatives} at {cfg.identify.cutoff_hz:g} Hz, "
+            f"{cfg.identify.derivatives} at {fc_text}, "
             f"{cfg.identify.holdout_cycles} held-out cycles")
         ident_run = identify_dataset(
             tmp / "data" / "log.csv", methods=methods, derivatives=cfg.identify.derivatives,
             cutoff_hz=cfg.identify.cutoff_hz, holdout_cycles=cfg.identify.holdout_cycles,
             prior_rel_std=cfg.identify.prior_rel_std or None,
-            min_screw_speed=cfg.identify.min_screw_speed)
+            min_screw_speed=cfg.identify.min_screw_speed,
+            torque_gains=cfg.identify.torque_gains)
         status = write_identify_run(ident_run, tmp / "identify")
         if status.get("params") is not None:
             raise ValueError(f"identification with {methods[0]!r} gave no usable parameters "

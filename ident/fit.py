@@ -34,7 +34,6 @@ from __future__ import annotations
 
 import time
 
-import jax.numpy as jnp
 import numpy as np
 
 from ident import fit_nonlinear as fnl
@@ -55,7 +54,7 @@ from ident.fit_result import (
 from ident.ident_data import IdentData
 from ident.identifiability import (
     identifiability_from_r,
-    screw_r_factors,
+    screw_r_factors_chunked,
     stacked_r,
     structural_notes,
 )
@@ -71,7 +70,7 @@ from ident.regressor import (
     linear_leaves,
     nonlinear_values,
     predict_torque,
-    regressor,
+    regressor_chunked,
     with_linear_coords,
     with_nonlinear_values,
 )
@@ -160,9 +159,10 @@ def identify(data: IdentData, method: str = "wls", spec: IdentSpec | None = None
     nl_nom = np.asarray(nonlinear_values(spec, nominal))
     nl_scales = coordinate_scales(spec, nominal, "nonlinear") if spec.nonlinear else np.zeros(0)
 
-    Y, tau0 = regressor(nominal, spec, q, qd, qdd, load)
-    y = tau - tau0
-    Rs = np.asarray(screw_r_factors(Y, y, jnp.asarray(scales_all)))
+    # host arrays from here on: an eager device op compiles anew for every sample count
+    Y, tau0 = regressor_chunked(nominal, spec, q, qd, qdd, load)
+    y = np.asarray(tau) - tau0
+    Rs = screw_r_factors_chunked(Y, y, scales_all)
     rep = identifiability_from_r(
         stacked_r(Rs)[:p, :p], names_all, coordinate_units(spec), scales_all, 3 * n,
         settings.rank_rtol, settings.weak_rtol, structural_notes(spec, nominal, load),
@@ -205,8 +205,8 @@ def identify(data: IdentData, method: str = "wls", spec: IdentSpec | None = None
     if spec.nonlinear:
         pred = predict_torque(params, q, qd, qdd, load)
     else:
-        pred = tau0 + jnp.einsum("nkp,p->nk", Y, jnp.asarray(theta_full))
-    res = np.asarray(tau - pred)
+        pred = tau0 + np.einsum("nkp,p->nk", Y, np.asarray(theta_full))
+    res = np.asarray(tau) - np.asarray(pred)
     message = CODE_MESSAGES[code] + detail
     bad = _physical_violations(spec, params)
     if bad and code == IdentCode.SUCCESS:

@@ -55,8 +55,10 @@ __all__ = [
     "identifiability_from_r",
     "scaled_r_factor",
     "screw_r_factors",
+    "screw_r_factors_chunked",
     "stacked_r",
     "TSQR_BLOCK",
+    "R_CHUNK",
     "structural_notes",
     "DEFAULT_RANK_RTOL",
     "DEFAULT_WEAK_RTOL",
@@ -217,6 +219,49 @@ def _tsqr_blocks(Y, y, scales, block):
     nb = -(-n // block)
     A = jnp.pad(A, ((0, 0), (0, nb * block - n), (0, 0)))
     return A.reshape(3, nb, block, p + 1)
+
+
+R_CHUNK = 4096
+"""Rows per step of :func:`screw_r_factors_chunked` (16 blocks of :data:`TSQR_BLOCK`)."""
+
+
+def screw_r_factors_chunked(Y, y, scales, chunk: int = R_CHUNK) -> np.ndarray:
+    """:func:`screw_r_factors` chunk by chunk: one compilation serves every N (host call).
+
+    Each step folds ``chunk`` rows into the running R factors, R <- R([R; blocks' R]), in
+    a jitted update of fixed shapes; the last chunk is padded with zero rows, which leave
+    an R factor unchanged. The same factorisation as :func:`screw_r_factors` up to row signs
+    and rounding (both are QR factorisations of the same matrix, so R^T R agrees to about
+    1e-15 relative).
+
+    Returns:
+        R (3, P + 1, P + 1) as a NumPy array.
+    """
+    Y = np.asarray(Y, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    n, _, p = Y.shape
+    if n == 0:
+        raise ValueError("screw_r_factors_chunked: no samples")
+    if chunk % TSQR_BLOCK:
+        raise ValueError(f"chunk: expected a multiple of {TSQR_BLOCK}, got {chunk}")
+    scales = jnp.asarray(scales, dtype=jnp.float64)
+    R = jnp.zeros((3, p + 1, p + 1))
+    for s0 in range(0, n, chunk):
+        Yc, yc = Y[s0:s0 + chunk], y[s0:s0 + chunk]
+        m = Yc.shape[0]
+        if m < chunk:
+            Yc = np.concatenate([Yc, np.zeros((chunk - m, 3, p))])
+            yc = np.concatenate([yc, np.zeros((chunk - m, 3))])
+        R = _r_update(R, Yc, yc, scales)
+    return np.asarray(R)
+
+
+@jax.jit
+def _r_update(R, Yc, yc, scales):
+    p1 = R.shape[-1]
+    Rb = jnp.linalg.qr(_tsqr_blocks(Yc, yc, scales, TSQR_BLOCK), mode="r")  # (3, nb, p1, p1)
+    stack = jnp.concatenate([R, Rb.reshape(3, -1, p1)], axis=1)
+    return jnp.linalg.qr(stack, mode="r")[:, :p1, :]
 
 
 def stacked_r(Rs, weights=None) -> np.ndarray:

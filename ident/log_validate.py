@@ -27,6 +27,7 @@ __all__ = [
     "LogFormatError",
     "SCHEMA",
     "SIDECAR_KEYS",
+    "TORQUE_TIMINGS",
     "SOURCES",
     "UNITS",
     "UNIT_FACTORS",
@@ -65,10 +66,17 @@ SIDECAR_KEYS: dict[str, bool] = {
     "schema": True, "columns": True, "units": True, "n_samples": True,
     "sample_rate_hz": True, "profile": True, "source": True, "software": True,
     "seed": False, "true_params": False, "notes": False, "extra": False,
+    "torque_timing": False,
 }  # fmt: skip
 """Top-level sidecar keys, mapped to whether a sidecar file must contain them."""
 
-_OPTIONAL_DEFAULTS = {"seed": None, "true_params": None, "notes": "", "extra": {}}
+TORQUE_TIMINGS = ("period", "instant")
+"""Allowed values of the sidecar's ``torque_timing``: ``"period"`` (row k is the mean torque
+over [t_k, t_k + 1/rate), as a drive averaging its current over the control period reports it
+and as the simulator holds it) or ``"instant"`` (sampled at t_k)."""
+
+_OPTIONAL_DEFAULTS = {"seed": None, "true_params": None, "notes": "", "extra": {},
+                      "torque_timing": "period"}
 
 UNIT_FACTORS: dict[str, dict[str, float]] = {
     # factor that multiplies a value in the key unit to give the canonical (SI) unit
@@ -254,6 +262,9 @@ def check_meta(meta, path, *, fill: bool = False) -> dict:
         if not (_is_number(per) and math.isfinite(per) and per > 0):
             raise bad(f"'profile.period_s' must be a positive number [s] or null, got {per!r}")
         meta["profile"] = {**prof, "period_s": float(per)}
+    if meta["torque_timing"] not in TORQUE_TIMINGS:
+        raise bad(f"'torque_timing' must be one of {list(TORQUE_TIMINGS)}, got "
+                  f"{meta['torque_timing']!r}")
     if meta["source"] not in SOURCES:
         raise bad(f"'source' must be one of {list(SOURCES)}, got {meta['source']!r}")
     sw = meta["software"]

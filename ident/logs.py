@@ -128,7 +128,8 @@ def _canonical_json(obj) -> str:
 def make_meta(profile_name: str, period_s: float | None, *, source: str,
               sample_rate_hz: float = 1000.0, seed: int | None = None,
               true_params: dict | None = None, notes: str = "",
-              extra: dict | None = None, profile_extra: dict | None = None) -> dict:
+              extra: dict | None = None, profile_extra: dict | None = None,
+              torque_timing: str = "period") -> dict:
     """The sidecar keys a caller chooses; RunLog fills in the derived ones.
 
     Args:
@@ -141,6 +142,8 @@ def make_meta(profile_name: str, period_s: float | None, *, source: str,
         notes: free text.
         extra: free-form JSON object for tool-specific metadata.
         profile_extra: more keys of the ``profile`` object (e.g. ``{"load_scale": 1.0}``).
+        torque_timing: ``"period"`` (row k = mean torque over [t_k, t_k + 1/rate)) or
+            ``"instant"`` (sampled at t_k); see ``ident.log_validate.TORQUE_TIMINGS``.
 
     Returns:
         A dict for ``RunLog(meta=...)``.
@@ -154,6 +157,7 @@ def make_meta(profile_name: str, period_s: float | None, *, source: str,
         "true_params": true_params,
         "notes": notes,
         "extra": dict(extra or {}),
+        "torque_timing": torque_timing,
     }
 
 

@@ -57,6 +57,7 @@ from ident.forward_kinematics import FK_MESSAGES, forward_kinematics, screw_angl
 from ident.ident_data import IdentData
 from ident.kinematics import kinematics
 from ident.linalg3 import det3, matmul, solve3
+from ident.log_validate import TORQUE_TIMINGS
 from ident.params import Params
 
 __all__ = [
@@ -72,6 +73,7 @@ __all__ = [
     "kalman_derivatives",
     "kalman_derivatives_filterpy",
     "kalman_process_psd",
+    "midpoints",
     "profile_screw_angles",
     "quantisation_std",
     "savgol_derivatives",
@@ -567,6 +569,26 @@ def gait_rates(params: Params, q, theta_d, theta_dd, min_det: float = 1e-6):
 # ------------------------------------------------------------------------------ from a log
 
 
+def midpoints(x):
+    """Values half a sample later: (N, ...) -> (N, ...), row k at t_k + h/2 (h = 1/rate).
+
+    Cubic (four-point Lagrange) interpolation (-x[k-1] + 9 x[k] + 9 x[k+1] - x[k+2]) / 16,
+    error 3/128 h^4 x^(4) (at 1 kHz: 2.3e-14 per unit of the fourth derivative, for a
+    smoothed screw angle far below the quantisation); linear over the first and the last
+    interval, and the last row extrapolated linearly (1.5 x[N-1] - 0.5 x[N-2]). Meant for
+    smoothed signals: interpolation removes no noise.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if x.shape[0] < 2:
+        raise ValueError(f"midpoints: need at least 2 samples, got {x.shape[0]}")
+    out = np.empty_like(x)
+    out[:-1] = 0.5 * (x[:-1] + x[1:])
+    if x.shape[0] >= 4:
+        out[1:-2] = (9.0 * (x[1:-2] + x[2:-1]) - x[:-3] - x[3:]) / 16.0
+    out[-1] = 1.5 * x[-1] - 0.5 * x[-2]
+    return out
+
+
 def _log_rate(log):
     fs = float(log.sample_rate)
     dt = np.diff(np.asarray(log.t, dtype=np.float64))
@@ -606,12 +628,21 @@ def ident_data_from_log(log, params: Params, method: str = "butter",
                         order: int = 4, model: str = "cj",
                         counts_per_rev: float = DEFAULT_ENCODER_COUNTS,
                         meas_std: float | None = None, filter_load: bool = False,
-                        filter_tau: bool = False, warm_start: str = "attitude") -> IdentData:
+                        filter_tau: bool = False, warm_start: str = "attitude",
+                        torque_timing: str | None = None) -> IdentData:
     """Identification inputs from a run log: gait q, qd, qdd, load and tau, sample-aligned.
 
-    Steps: smooth theta and differentiate (``method``), trim ``trim_s`` from both ends, gait
-    angles by FK of the smoothed theta (:func:`screw_to_gait`), gait rates by the kinematic
-    map (:func:`gait_rates`).
+    Steps: smooth theta and differentiate (``method``), align the motion with the torque
+    (below), trim ``trim_s`` from both ends, gait angles by FK of the smoothed theta
+    (:func:`screw_to_gait`), gait rates by the kinematic map (:func:`gait_rates`).
+
+    Torque timing: with ``torque_timing`` ``"period"`` (the sidecar's default) row k's torque
+    is the mean over [t_k, t_k + h), which is the torque of the period's midpoint to second
+    order; so the smoothed theta, its rates and the load are interpolated to t_k + h/2
+    (:func:`midpoints`), and sample k of the result pairs them with tau[k]. With
+    ``"instant"`` everything stays at t_k. Pairing a period-mean torque with the motion at
+    t_k instead is a lag of h/2 = 0.5 ms, which matters where the torque changes fast, at
+    the velocity reversals (``docs/identification.md``, "Torque timing").
 
     Load and torque: every filter here is zero-phase, so filtered and unfiltered signals stay
     aligned sample for sample whichever are filtered; by default neither is. The torque is the
@@ -638,6 +669,8 @@ def ident_data_from_log(log, params: Params, method: str = "butter",
             quantisation ``quantisation_std(counts_per_rev)``. With the process noise derived
             from ``cutoff_hz`` the smoothed values do not depend on it.
         filter_load, filter_tau: apply the Butterworth filter to load / tau (see above).
+        torque_timing: ``"period"`` or ``"instant"`` (above); default the log's sidecar
+            ``torque_timing``.
         warm_start: ``"attitude"`` (FK starts from the AHRS attitude of platform 1; if
             that fails anywhere, everything is retried from home) or ``"home"`` (from zero
             gait angles).
@@ -662,8 +695,18 @@ def ident_data_from_log(log, params: Params, method: str = "butter",
                          f"{n} samples; need trim_s >= 0 and at least 2 samples left")
     keep = slice(n0, n - n0)
     meas = quantisation_std(counts_per_rev) if meas_std is None else meas_std
-    theta, theta_d, theta_dd = (v[keep] for v in _smooth(
-        log.theta, fs, method, cutoff_hz, order, model, meas))
+    timing = log.meta.get("torque_timing", "period") if torque_timing is None else torque_timing
+    if timing not in TORQUE_TIMINGS:
+        raise ValueError(f"torque_timing: expected one of {list(TORQUE_TIMINGS)}, got "
+                         f"{timing!r}")
+    smoothed = _smooth(log.theta, fs, method, cutoff_hz, order, model, meas)
+    load = np.asarray(log.load, dtype=np.float64)
+    if filter_load:
+        load = butter_derivatives(load, fs, cutoff_hz, order)[0][:, 0]
+    if timing == "period":
+        smoothed = tuple(midpoints(v) for v in smoothed)
+        load = midpoints(load)
+    theta, theta_d, theta_dd = (v[keep] for v in smoothed)
     q0 = None
     if warm_start == "attitude":
         q0 = np.asarray(log.attitude, dtype=np.float64)[keep, 0]
@@ -677,10 +720,7 @@ def ident_data_from_log(log, params: Params, method: str = "butter",
         # whose error (if it fails too) is the one reported
         q, _ = screw_to_gait(params, theta, None, first_sample=n0)
     qd, qdd = gait_rates(params, q, theta_d, theta_dd)
-    load = np.asarray(log.load, dtype=np.float64)
     tau = np.asarray(log.tau, dtype=np.float64)
-    if filter_load:
-        load = butter_derivatives(load, fs, cutoff_hz, order)[0][:, 0]
     if filter_tau:
         tau = butter_derivatives(tau, fs, cutoff_hz, order)[0]
     return IdentData(q=q, qd=qd, qdd=qdd, load=load[keep].copy(), tau=tau[keep].copy()).validate()

@@ -45,7 +45,8 @@ def clean_log(tmp_path_factory):
     log = RunLog(t=t, theta=theta, tau=tau, load=load, attitude=np.stack([q, q], axis=1),
                  ref_q=q, ref_load=load,
                  meta=make_meta("iso14242-walking", 1.0, source="synthetic", seed=0,
-                                true_params=params_to_json_dict(p)))
+                                true_params=params_to_json_dict(p),
+                                torque_timing="instant"))  # tau evaluated at t_k
     d = tmp_path_factory.mktemp("clean")
     write_log(log, d / "log.csv")
     return d

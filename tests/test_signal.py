@@ -223,7 +223,7 @@ def quantised_log(truth):
 
 @pytest.mark.parametrize("method", ["butter", "kalman"])
 def test_ident_data_from_log_matches_truth(params, truth, quantised_log, method):
-    d = sg.ident_data_from_log(quantised_log, params, method=method)
+    d = sg.ident_data_from_log(quantised_log, params, method=method, torque_timing="instant")
     keep = slice(TRIM, N - TRIM)
     assert d.n_samples == N - 2 * TRIM
     # tau and load untouched and aligned: exactly the log's samples
@@ -238,6 +238,47 @@ def test_ident_data_from_log_matches_truth(params, truth, quantised_log, method)
         pred = _butter_noise_std(s, dv) / math.sqrt(np.mean(truth[("thd", "thdd")[dv - 1]] ** 2))
         assert _rel(est - ref[keep], ref[keep], slice(None)) < 4 * pred
     assert np.abs(d.q - truth["q"][keep]).max() < 2e-5
+
+
+def test_period_torque_timing_pairs_tau_with_the_motion_half_a_sample_later(
+        params, iso, truth, quantised_log):
+    """The sidecar default "period" (tau[k] = mean over [t_k, t_k + h)): the motion and
+    the load of sample k are those of t_k + h/2, the torque is the log's own."""
+    assert quantised_log.meta["torque_timing"] == "period"
+    d = sg.ident_data_from_log(quantised_log, params)
+    keep = slice(TRIM, N - TRIM)
+    np.testing.assert_array_equal(d.tau, quantised_log.tau[keep])
+    tm = truth["t"][keep] + 0.5 / FS
+    q, qd, qdd = (np.asarray(v) for v in iso.angles(tm))
+    # the instant test's bounds, now against the truth at the midpoints ...
+    pred = _butter_noise_std(sg.quantisation_std(), 1) / math.sqrt(np.mean(truth["thd"] ** 2))
+    err_mid = _rel(d.qd - qd, qd, slice(None))
+    assert err_mid < 4 * pred
+    assert np.abs(d.q - q).max() < 2e-5
+    # ... and the half-sample shift is resolved: against t_k the rate error is that of the
+    # lag h/2 (h/2 |qdd| relative to |qd|), many times larger
+    err_k = _rel(d.qd - truth["qd"][keep], truth["qd"][keep], slice(None))
+    assert err_k > 5 * err_mid
+    # the load (piecewise smooth, with corners) interpolated: the cubic error is below 1e-3
+    # of a one-sample step except next to the corners, so the median is tiny
+    step = np.abs(np.diff(truth["load"])).max()
+    assert np.median(np.abs(d.load - np.asarray(iso.load(tm)))) < 1e-3 * step
+    with pytest.raises(ValueError, match="torque_timing"):
+        sg.ident_data_from_log(quantised_log, params, torque_timing="mean")
+
+
+def test_midpoints_is_fourth_order():
+    """Cubic midpoint interpolation: error 3/128 h^4 |x^(4)| (3 Hz sine at 1 kHz: 3e-9)."""
+    t = np.arange(1000) / FS
+    w = 2 * np.pi * 3.0
+    m = sg.midpoints(np.sin(w * t))
+    exact = np.sin(w * (t + 0.5 / FS))
+    assert np.abs(m[1:-2] - exact[1:-2]).max() < 1.01 * 3 / 128 * (1 / FS) ** 4 * w**4
+    # linear over the first and last interval (h^2/8 |x''|), the last row extrapolated
+    # (3 h^2/8 |x''|)
+    assert np.abs(m - exact).max() < 1.01 * 3 / 8 * (1 / FS) ** 2 * w**2
+    with pytest.raises(ValueError, match="at least 2 samples"):
+        sg.midpoints(np.zeros(1))
 
 
 # A one-sample shift of a 1 Hz, 0.3 N m sine moves it by 2 pi 1e-3 0.3 = 2e-3 N m. The

@@ -1,0 +1,154 @@
+"""Relative calibration of the three torque measurements from the identification data.
+
+A drive measures the motor torque through its current, so each measured torque carries the
+error of a torque constant and a current sensor: tau_meas_i = (1 + g_i) tau_i + noise, with
+g_i of the order of 1 % (the simulated rig draws g_i ~ N(0, 1 %) per motor,
+``ctrl.sensors``). Each motor's own friction terms (screw Coulomb and viscous) absorb its
+gain, but the terms the three motors share (platform and slider inertia, eq. 16's c_F and
+c_0) do not: they must explain three torques scaled differently, and the fit bends them by
+several times the gain spread (measured on the default 20-cycle log, gains +0.44 / +0.70 /
+-1.52 %, 100 Hz cutoff: c_0 -10 %, screw 3 viscous -3.6 %, a platform inertia +3.7 %; with
+the rescaling all three within 1.6 %; ``docs/identification.md``, "From a rig log").
+
+The shared terms are also what makes the *relative* gains identifiable. Write the model as
+s_i tau_meas_i = Y_i theta + tau0_i with s_i = 1 / (1 + g_i), i.e.
+
+    tau_meas_i = Y_i theta + tau0_i - delta_i tau_meas_i,   delta_i = s_i - 1,
+
+which is linear in (theta, delta): two columns more in the regressor, -tau_meas_i on screw
+i's rows. Only two of the three deltas are identifiable: scaling every torque and every
+parameter by one factor fits equally well (the overall torque constant is a calibration that
+torque data cannot check). :func:`estimate_torque_gains` therefore fixes the mean,
+sum_i delta_i = 0 (delta = C z, C = [[1, 0], [0, 1], [-1, -1]]): the three measurements are
+made mutually consistent and the mean calibration is taken as correct. An error of the mean
+gain stays in every fitted torque-proportional parameter (1 / sqrt(3) of the per-motor
+spread: 0.6 % for the simulated rig's 1 %) and is not in any interval. (Strictly it also
+scales the model's unfitted nominal part tau0, which no fitted parameter can follow; at
+per-cent gains that mismatch is a few 1e-7 of the scales.)
+
+Errors in variables: the new columns hold the measured torque, whose noise also sits in the
+target, which biases delta by about -sigma_noise^2 / mean(tau_i^2) (1e-4 for 5 mN m of
+noise on 0.5 N m RMS torque), negligible against the per-cent gains.
+
+The estimate is a weighted least-squares fit of the augmented model on the base parameters
+of the same data (per-screw weights from its own OLS residuals, like ``identify(...,
+"wls")``); :func:`apply_torque_gains` then rescales the measured torques, and any method of
+:func:`ident.fit.identify` runs on the result. The intervals of that second fit are
+conditional on the gains; :attr:`TorqueGains.std` says how well the gains are known
+(0.02-0.05 % on the default log, so the condition costs little).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from ident.fit_linear import fit_ols, fit_wls
+from ident.ident_data import IdentData
+from ident.identifiability import (
+    DEFAULT_RANK_RTOL,
+    DEFAULT_WEAK_RTOL,
+    identifiability_from_r,
+    screw_r_factors_chunked,
+    stacked_r,
+)
+from ident.params import Params, default_params
+from ident.regressor import (
+    IdentSpec,
+    coordinate_names,
+    coordinate_scales,
+    coordinate_units,
+    default_spec,
+    linear_coords,
+    regressor_chunked,
+)
+
+__all__ = ["TorqueGains", "estimate_torque_gains", "apply_torque_gains", "GAIN_SCALE"]
+
+GAIN_SCALE = 0.01
+"""[1] column scale of the delta coordinates (a per-cent calibration error)."""
+
+_C = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, -1.0]])  # delta = C z: sum of deltas zero
+
+
+class TorqueGains(NamedTuple):
+    """Relative torque calibration (mean-preserving).
+
+    Attributes:
+        scale: (3,) [1] s_i: multiply measured torque i by it to make the three consistent
+            (s_i = 1 / (1 + g_i) for a measurement gain error g_i); mean(scale) = 1.
+        std: (3,) [1] standard deviation of each s_i (Gauss-Newton, like the fit's).
+        cov: (3, 3) [1] covariance of s (rank 2: the mean is fixed).
+        n_samples: samples used.
+        rank: rank of the augmented regressor's base (the model's base rank + 2).
+    """
+
+    scale: np.ndarray
+    std: np.ndarray
+    cov: np.ndarray
+    n_samples: int
+    rank: int
+
+    def to_json_dict(self) -> dict:
+        """Plain-JSON form (for run configs and reports)."""
+        return {"scale": self.scale.tolist(), "std": self.std.tolist(),
+                "n_samples": int(self.n_samples),
+                "convention": "tau_consistent_i = scale_i * tau_measured_i; mean(scale) = 1"}
+
+
+def estimate_torque_gains(data: IdentData, spec: IdentSpec | None = None,
+                          nominal: Params | None = None) -> TorqueGains:
+    """Estimate the relative torque gains of ``data`` with the fitted structure ``spec``.
+
+    Args:
+        data: identification data (validated here).
+        spec: the linear selection of the fit (default :func:`ident.regressor.default_spec`);
+            nonlinear entries stay at their nominal values here.
+        nominal: nominal parameters (default ``ident.default_params()``).
+
+    Returns:
+        :class:`TorqueGains`.
+
+    Raises:
+        ValueError: invalid data (named); the two gain columns are not identifiable from
+            these data (for example a torque that is a fixed multiple of the model's columns
+            on every screw), named in the message.
+    """
+    spec = default_spec() if spec is None else spec
+    nominal = default_params() if nominal is None else nominal
+    data = data.validate()
+    q, qd, qdd, load, tau = (np.asarray(v, dtype=np.float64) for v in data)
+    n = int(q.shape[0])
+    p = spec.n_linear
+    Y, tau0 = regressor_chunked(nominal, spec, q, qd, qdd, load)
+    G = -tau[:, :, None] * _C[None, :, :]  # (N, 3, 2): d tau_i / d z
+    Ya = np.concatenate([Y, G], axis=2)
+    scales = np.concatenate([coordinate_scales(spec, nominal), [GAIN_SCALE, GAIN_SCALE]])
+    names = tuple(coordinate_names(spec)) + ("torque_gain_z1", "torque_gain_z2")
+    units = tuple(coordinate_units(spec)) + ("1", "1")
+    Rs = screw_r_factors_chunked(Ya, tau - tau0, scales)
+    theta_nom = np.concatenate([np.asarray(linear_coords(spec, nominal)), [0.0, 0.0]])
+    rep = identifiability_from_r(stacked_r(Rs)[:p + 2, :p + 2], names, units, scales, 3 * n,
+                                 DEFAULT_RANK_RTOL, DEFAULT_WEAK_RTOL, (), theta_nom)
+    base = list(rep.base)
+    if p not in base or p + 1 not in base:
+        raise ValueError("torque gains: not identifiable from these data (the gain columns "
+                         f"depend on the model's: dependent {list(rep.dependent_names)})")
+    sc_b = scales[base]
+    ols = fit_ols(Rs, n, base, sc_b)
+    sol = fit_wls(Rs, n, base, sc_b, None, sigma=np.maximum(ols.sigma, 1e-300))
+    k = [base.index(p), base.index(p + 1)]
+    z = sol.beta[k]
+    cz = sol.cov[np.ix_(k, k)]
+    cov = _C @ cz @ _C.T
+    scale = 1.0 + _C @ z
+    if not (np.all(np.isfinite(scale)) and np.all(scale > 0)):
+        raise ValueError(f"torque gains: estimate {scale.tolist()} is not finite and positive")
+    return TorqueGains(scale=scale, std=np.sqrt(np.clip(np.diag(cov), 0, None)), cov=cov,
+                       n_samples=n, rank=int(rep.rank))
+
+
+def apply_torque_gains(data: IdentData, gains: TorqueGains) -> IdentData:
+    """``data`` with tau_i replaced by scale_i tau_i (the other fields unchanged)."""
+    return data._replace(tau=np.asarray(data.tau, dtype=np.float64) * gains.scale[None, :])
