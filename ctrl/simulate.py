@@ -47,7 +47,7 @@ from ctrl.types import Controller, Measurement, Reference
 from ident.profiles import Profile
 
 __all__ = ["SimCarry", "SimResult", "sim_init", "sim_run", "simulate", "simulate_batch",
-           "n_steps_of", "to_runlog"]
+           "n_steps_of", "to_runlog", "run_sensor_errors"]
 
 
 class SimCarry(NamedTuple):
@@ -108,6 +108,13 @@ def _draws(key, k) -> tuple[SensorNoise, jax.Array]:
 def _split_run_key(key):
     k_init, k_steps = jax.random.split(key)
     return k_init, k_steps
+
+
+def run_sensor_errors(sensor_cfg: SensorConfig, key) -> SensorState:
+    """The fixed sensor errors (torque gains, initial AHRS bias) of a run simulated with
+    ``key`` (the key :func:`simulate` is given; ``jax.random.PRNGKey(seed)`` for a
+    ``hipsim generate`` log): the truth for checking a calibration estimate."""
+    return sensors_init(sensor_cfg, _split_run_key(key)[0])
 
 
 @functools.partial(jax.jit, static_argnames=("controller", "control_rate_hz"))

@@ -137,6 +137,8 @@ class IdentifyRun:
         timings: stage -> wall seconds.
         cutoff: :class:`ident.cutoff.CutoffChoice` when the cutoff was cross-validated.
         gains: :class:`ident.torque_gain.TorqueGains` when the torques were rescaled.
+        gains_truth: (3,) the true mean-one scales of a synthetic log (from its seed and
+            sensor configuration), else None.
     """
 
     methods: tuple[str, ...]
@@ -148,6 +150,7 @@ class IdentifyRun:
     timings: dict
     cutoff: object = None
     gains: object = None
+    gains_truth: np.ndarray | None = None
 
 
 def _screw_speed_min(params, data) -> np.ndarray:
@@ -241,6 +244,19 @@ def _plant_of(meta, true):
     return plant, sensors
 
 
+def _true_torque_scales(meta, true) -> np.ndarray:
+    """(3,) mean-one scales s_i = (1 / (1 + g_i)) / mean(1 / (1 + g)) of a synthetic log's
+    drawn torque gain errors g_i (``ctrl.simulate.run_sensor_errors`` with its seed)."""
+    import jax
+
+    from ctrl.simulate import run_sensor_errors
+
+    _, sensors = _plant_of(meta, true)
+    g = np.asarray(run_sensor_errors(sensors, jax.random.PRNGKey(int(meta["seed"]))).torque_gain)
+    s = 1.0 / (1.0 + g)
+    return s / s.mean()
+
+
 def _plant_model_params(plant):
     """Params whose ident.dynamics torque is the plant's ("smooth"/"stribeck" laws)."""
     p = plant.params
@@ -275,7 +291,7 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
                      cutoff_hz: float | str = "auto", holdout_cycles: int = 2,
                      validation_profile: str | None = "sinusoid", nominal=None,
                      progress: Callable[[str], None] | None = None, *, model: str = "default",
-                     prior_rel_std: float | None = None, min_screw_speed: float = 0.0,
+                     prior_rel_std: float | None = None, min_screw_speed: float = 10.0,
                      reversal_speed: float = 5.0, validation_cycles: int = 2,
                      validation_seed: int = 1, torque_gains: bool = True,
                      cutoff_candidates=None) -> IdentifyRun:
@@ -454,6 +470,9 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
         timings["validation_profile"] = time.perf_counter() - t0
 
     truth = None
+    gains_truth = None
+    if true is not None and gains is not None and log.meta.get("seed") is not None:
+        gains_truth = _true_torque_scales(log.meta, true)
     if true is not None:
         say("truth comparison")
         structural = None
@@ -483,14 +502,16 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
         "holdout_cycles": int(holdout_cycles), "validation_profile": validation_profile,
         "validation_cycles": int(validation_cycles), "validation_seed": int(validation_seed),
         "cutoff_selection": None if cutoff_choice is None else cutoff_choice.to_json_dict(),
-        "torque_gains": None if gains is None else gains.to_json_dict(),
+        "torque_gains": None if gains is None else {
+            **gains.to_json_dict(),
+            "truth_scale": None if gains_truth is None else gains_truth.tolist()},
         "prior_rel_std": prior_rel_std, "min_screw_speed_rad_s": float(min_screw_speed),
         "reversal_speed_rad_s": float(reversal_speed), "n_fit_samples": data.n_samples,
         "nominal": nominal_src,
     }
     return IdentifyRun(methods=methods, fits=fits, validation=validation, truth=truth,
                        notes=tuple(notes), config=config, timings=timings,
-                       cutoff=cutoff_choice, gains=gains)
+                       cutoff=cutoff_choice, gains=gains, gains_truth=gains_truth)
 
 
 # --------------------------------------------------------------------------------- output
@@ -531,8 +552,15 @@ def _report(run: IdentifyRun, exports: dict) -> str:
                   "Relative calibration of the three torque measurements "
                   "(`ident.torque_gain`): tau_i is multiplied by scale_i before fitting; the "
                   "mean scale is fixed at 1 (torque data cannot check the overall torque "
-                  "constant).", "", "| motor | scale | std |", "|---|---|---|"]
-        lines += [f"| {i + 1} | {g.scale[i]:.5f} | {g.std[i]:.5f} |" for i in range(3)] + [""]
+                  "constant).", ""]
+        if run.gains_truth is None:
+            lines += ["| motor | scale | std |", "|---|---|---|"]
+            lines += [f"| {i + 1} | {g.scale[i]:.5f} | {g.std[i]:.5f} |" for i in range(3)]
+        else:
+            lines += ["| motor | scale | std | truth (from the log's seed) |", "|---|---|---|---|"]
+            lines += [f"| {i + 1} | {g.scale[i]:.5f} | {g.std[i]:.5f} | "
+                      f"{run.gains_truth[i]:.5f} |" for i in range(3)]
+        lines.append("")
     lines += ["## Validation (NRMS per screw)", "",
               f"'moving': samples with every screw faster than "
               f"{run.config['reversal_speed_rad_s']:g} rad/s (no velocity reversal).", "",
@@ -571,7 +599,7 @@ def _report(run: IdentifyRun, exports: dict) -> str:
                   ""]
         if f.code == IdentCode.NONPHYSICAL:
             lines += ["This fit is NONPHYSICAL and is not exported (ident.export refuses it). "
-                      "Try `--prior-rel-std 0.5`, `--min-screw-speed 5`, another method, or "
+                      "Try `--prior-rel-std 0.5`, a higher `--min-screw-speed`, another method, or "
                       "data that excite the weak directions.", ""]
     return "\n".join(lines) + "\n"
 

@@ -173,6 +173,24 @@ def test_shipped_heldout_nrms(shipped_run):
     assert shipped_run.truth is not None and len(shipped_run.truth["ls"]) == 14
 
 
+def test_shipped_fit_meets_the_accuracy_targets(shipped_run):
+    """The simulated rig's log (2 fitting cycles, default sensors, 1 % torque gain errors):
+    the relative torque gains come back within 4 std of the ones the seed drew, and with
+    them the fit meets issue 5's targets (friction within 2 %, inertias within 5 %); c_0,
+    weakly excited (rel std ~5 % here), and lever_I_t (~100 %) only within their intervals."""
+    g, truth = shipped_run.gains, shipped_run.gains_truth
+    assert truth is not None
+    assert np.all(np.abs(g.scale - truth) < 4 * g.std), (g.scale - truth) / g.std
+    assert shipped_run.config["cutoff_selection"]["cutoff_hz"] >= 50  # far above 20 Hz
+    for r in shipped_run.truth["wls"]:
+        if r.name in ("c_0", "lever_I_t"):
+            assert r.inside_ci95, r
+        elif "inertia" in r.name or r.name == "slider_mass":
+            assert abs(r.error_pct) < 5, r
+        else:
+            assert abs(r.error_pct) < 2, r
+
+
 def test_shipped_write_reports_unexported_fit(shipped_run, tmp_path):
     status = write_identify_run(shipped_run, tmp_path / "r")
     files = {p.name for p in (tmp_path / "r").iterdir()}
