@@ -306,41 +306,40 @@ def _lugre_update(z, v, lp: fr.LuGreParams, h):
 def plant_integrate(cfg: PlantConfig, q, qd, z, tau, load, dt, n_sub):
     """Advance (q, qd, z) over dt with torque and load held; RK4 with n_sub sub-steps.
 
-    One loop iteration per sub-step, the four stage evaluations written out in its body (so a
-    calm period, one sub-step, is a single iteration: each iteration of a compiled loop costs
-    several small kernels, which dominated the step when the loop ran once per stage);
-    ``n_sub`` may be a traced integer.
+    One loop over the 4 n_sub stage evaluations (a single copy of the dynamics in the
+    compiled program); ``n_sub`` may be a traced integer.
 
     Returns:
         (q, qd, z) at t + dt, and qdd (3,) [rad/s^2] at the start (the first stage).
     """
     h = dt / n_sub
+    c = jnp.asarray(_RK4_C)
+    w = jnp.asarray(_RK4_W)
     lugre = cfg.friction_law == "lugre"
     lp = _lugre_params(cfg.params, cfg) if lugre else None
 
-    def stage(y, z):
-        qdd, thd = plant_accel(cfg, y[0], y[1], z, tau, load)
-        return jnp.stack([y[1], qdd]), qdd, thd
-
-    def substep(y0, z):
-        # the four stages written out: one loop iteration per sub-step (a calm period is a
-        # single iteration; the loop's per-iteration cost is several small kernels)
-        k1, qdd, thd = stage(y0, z)
-        k2, _, _ = stage(y0 + (0.5 * h) * k1, z)
-        k3, _, _ = stage(y0 + (0.5 * h) * k2, z)
-        k4, _, _ = stage(y0 + h * k3, z)
-        y1 = y0 + (h / 6.0) * (k1 + 2.0 * (k2 + k3) + k4)
-        if lugre:
-            z = _lugre_update(z, thd, lp, h)
-        return y1, z, qdd
-
     def body(j, carry):
-        y0, z, qdd0 = carry
-        y1, z1, qdd = substep(y0, z)
-        return y1, z1, jnp.where(j == 0, qdd, qdd0)
+        # y0: (2, 3) state (q, qd) at the sub-step start, ye: the stage's evaluation point,
+        # acc: the weighted sum of the stage slopes (one array each: fewer small kernels)
+        y0, ye, acc, z, v0, qdd0 = carry
+        s = j % 4
+        qdd, thd = plant_accel(cfg, ye[0], ye[1], z, tau, load)
+        k = jnp.stack([ye[1], qdd])
+        acc = acc + w[s] * k
+        qdd0 = jnp.where(j == 0, qdd, qdd0)
+        v0 = jnp.where(s == 0, thd, v0)
+        last = s == 3
+        y0 = jnp.where(last, y0 + h * acc, y0)
+        ye = jnp.where(last, y0, y0 + (c[(s + 1) % 4] * h) * k)
+        acc = jnp.where(last, 0.0, acc)
+        if lugre:
+            z = jnp.where(last, _lugre_update(z, v0, lp, h), z)
+        return y0, ye, acc, z, v0, qdd0
 
+    zero = jnp.zeros(3)
     y = jnp.stack([q, qd])
-    y1, z1, qdd0 = lax.fori_loop(0, n_sub, body, (y, z, jnp.zeros(3)))
+    init = (y, y, jnp.zeros((2, 3)), z, zero, zero)
+    y1, _, _, z1, _, qdd0 = lax.fori_loop(0, 4 * n_sub, body, init)
     q1, qd1 = y1[0], y1[1]
     return q1, qd1, z1, qdd0
 
