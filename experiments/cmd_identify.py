@@ -67,6 +67,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-torque-gains", action="store_true",
                    help="do not rescale the three measured torques to a consistent "
                         "calibration before fitting (ident.torque_gain)")
+    p.add_argument("--torque-calibration-std", type=float, default=0.01,
+                   help="per-motor std of the torque-constant calibration [1]; its common "
+                        "part (/ sqrt 3) goes into the intervals (default %(default)s)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -109,7 +112,8 @@ def run(args) -> int:
             holdout_cycles=args.holdout_cycles,
             validation_profile=None if args.no_validation_profile else args.validation_profile,
             progress=progress, model=args.model, prior_rel_std=args.prior_rel_std,
-            min_screw_speed=args.min_screw_speed, torque_gains=not args.no_torque_gains)
+            min_screw_speed=args.min_screw_speed, torque_gains=not args.no_torque_gains,
+            torque_calibration_std=args.torque_calibration_std)
     finally:
         if bar is not None:
             bar.close()

@@ -294,7 +294,8 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
                      prior_rel_std: float | None = None, min_screw_speed: float = 10.0,
                      reversal_speed: float = 5.0, validation_cycles: int = 2,
                      validation_seed: int = 1, torque_gains: bool = True,
-                     cutoff_candidates=None) -> IdentifyRun:
+                     cutoff_candidates=None,
+                     torque_calibration_std: float = 0.01) -> IdentifyRun:
     """Identify a log with one or more methods and validate the fits (module docstring).
 
     Args:
@@ -322,6 +323,11 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
             scales are applied to the validation data).
         cutoff_candidates: [Hz] cutoffs tried by ``"auto"`` (default
             ``ident.cutoff.CUTOFF_CANDIDATES``).
+        torque_calibration_std: [1] per-motor std of the torque-constant calibration (1 %
+            by default: a calibrated drive). With ``torque_gains`` only the common error,
+            this / sqrt(3), remains, and it is added to every linear fit's covariance
+            (:func:`ident.torque_gain.add_calibration_uncertainty`); 0: intervals from the
+            noise alone.
 
     Returns:
         :class:`IdentifyRun`.
@@ -432,13 +438,30 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
         timings["torque_gains"] = time.perf_counter() - t0
     dhash = f"{log.content_hash()}:cycles[0:{n_cyc - holdout_cycles})"
 
+    if not (math.isfinite(torque_calibration_std) and torque_calibration_std >= 0):
+        raise ValueError(f"torque_calibration_std: expected a finite value >= 0, got "
+                         f"{torque_calibration_std}")
+    cal_std = torque_calibration_std / math.sqrt(3.0) if gains is not None else 0.0
     fits = {}
     for m in methods:
         t0 = time.perf_counter()
         say(f"fit {m}")
         fits[m] = identify(data, m, spec=spec, nominal=nominal, prior=prior,
                            dataset_hash=f"sha256:{dhash}")
+        if cal_std > 0 and not spec.nonlinear:
+            from ident.torque_gain import add_calibration_uncertainty
+
+            fits[m] = add_calibration_uncertainty(fits[m], data, cal_std, nominal)
         timings[f"fit_{m}"] = time.perf_counter() - t0
+    if cal_std > 0 and not spec.nonlinear:
+        notes.append(f"intervals include the common torque-calibration uncertainty "
+                     f"{100 * cal_std:.3g} % (the mean of three {100 * torque_calibration_std:g}"
+                     " % per-motor errors, which torque data cannot reveal)")
+    elif torque_calibration_std > 0:
+        notes.append("intervals from the noise alone: they do not include the torque-"
+                     "calibration error" + (" (a nonlinear spec)" if gains is not None else
+                                            " (torque gains off: the per-motor errors bias "
+                                            "the shared parameters)"))
 
     validation = {m: [] for m in methods}
     if held is not None:
@@ -505,6 +528,7 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
         "torque_gains": None if gains is None else {
             **gains.to_json_dict(),
             "truth_scale": None if gains_truth is None else gains_truth.tolist()},
+        "torque_calibration_std": float(torque_calibration_std),
         "prior_rel_std": prior_rel_std, "min_screw_speed_rad_s": float(min_screw_speed),
         "reversal_speed_rad_s": float(reversal_speed), "n_fit_samples": data.n_samples,
         "nominal": nominal_src,

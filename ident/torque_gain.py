@@ -22,7 +22,8 @@ torque data cannot check). :func:`estimate_torque_gains` therefore fixes the mea
 sum_i delta_i = 0 (delta = C z, C = [[1, 0], [0, 1], [-1, -1]]): the three measurements are
 made mutually consistent and the mean calibration is taken as correct. An error of the mean
 gain stays in every fitted torque-proportional parameter (1 / sqrt(3) of the per-motor
-spread: 0.6 % for the simulated rig's 1 %) and is not in any interval. (Strictly it also
+spread: 0.6 % for the simulated rig's 1 %); :func:`add_calibration_uncertainty` adds an
+assumed calibration uncertainty of that kind to a fit's covariance. (Strictly it also
 scales the model's unfitted nominal part tau0, which no fitted parameter can follow; at
 per-cent gains that mismatch is a few 1e-7 of the scales.)
 
@@ -64,7 +65,8 @@ from ident.regressor import (
     regressor_chunked,
 )
 
-__all__ = ["TorqueGains", "estimate_torque_gains", "apply_torque_gains", "GAIN_SCALE"]
+__all__ = ["TorqueGains", "estimate_torque_gains", "apply_torque_gains",
+           "add_calibration_uncertainty", "GAIN_SCALE"]
 
 GAIN_SCALE = 0.01
 """[1] column scale of the delta coordinates (a per-cent calibration error)."""
@@ -152,3 +154,57 @@ def estimate_torque_gains(data: IdentData, spec: IdentSpec | None = None,
 def apply_torque_gains(data: IdentData, gains: TorqueGains) -> IdentData:
     """``data`` with tau_i replaced by scale_i tau_i (the other fields unchanged)."""
     return data._replace(tau=np.asarray(data.tau, dtype=np.float64) * gains.scale[None, :])
+
+
+def add_calibration_uncertainty(fit, data: IdentData, rel_std: float,
+                                nominal: Params | None = None):
+    """``fit`` with a common torque-calibration uncertainty added to its covariance.
+
+    The overall torque constant (the mean of the three after :func:`estimate_torque_gains`)
+    is not identifiable from torque data, so its error c moves every estimate along
+    J = d(estimate)/dc, the least-squares fit of the torque itself on the base columns
+    (``J = identify(2 tau) - identify(tau)`` with ``"ls"``, exact for a linear model). For a
+    calibration error of relative std ``rel_std`` the covariance becomes
+    cov + rel_std^2 J J^T, and std, 95 % intervals and relative std follow.
+
+    Args:
+        fit: :class:`ident.fit.FitResult` of ``data`` (linear spec: nonlinear entries, which no
+            torque scale moves, are refused).
+        data: the fitted data (after :func:`apply_torque_gains`).
+        rel_std: [1] std of the common calibration error (for three independent per-motor
+            errors of std e whose relative spread was removed: e / sqrt(3)).
+        nominal: the fit's nominal parameters (default ``ident.default_params()``).
+
+    Returns:
+        A new FitResult; ``message`` says what was added.
+
+    Raises:
+        ValueError: a negative or non-finite ``rel_std``, or a spec with nonlinear entries.
+    """
+    import dataclasses
+
+    from ident.fit import identify
+    from ident.fit_result import Z95
+
+    if not (np.isfinite(rel_std) and rel_std >= 0):
+        raise ValueError(f"rel_std: expected a finite value >= 0, got {rel_std!r}")
+    if fit.spec.nonlinear:
+        raise ValueError("add_calibration_uncertainty: the spec has nonlinear entries "
+                         f"{[f for f, _ in fit.spec.nonlinear]}; only linear fits are supported")
+    nominal = default_params() if nominal is None else nominal
+    tau = np.asarray(data.tau, dtype=np.float64)
+    one = identify(data, "ls", spec=fit.spec, nominal=nominal)
+    two = identify(data._replace(tau=2.0 * tau), "ls", spec=fit.spec, nominal=nominal)
+    if one.names != fit.names:
+        raise ValueError("add_calibration_uncertainty: the data's base parameters "
+                         f"{one.names} differ from the fit's {fit.names}")
+    J = two.theta - one.theta
+    cov = fit.cov + rel_std**2 * np.outer(J, J)
+    std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    with np.errstate(divide="ignore"):
+        rel = std / np.abs(fit.theta)
+    return dataclasses.replace(
+        fit, cov=cov, std=std, ci95=np.stack([fit.theta - Z95 * std, fit.theta + Z95 * std],
+                                             axis=1),
+        rel_std=rel, message=fit.message + f"; covariance includes a common torque-calibration "
+        f"uncertainty of {100 * rel_std:.3g} % (ident.torque_gain)")

@@ -140,3 +140,22 @@ def test_regressor_chunked_rejects_empty():
     with pytest.raises(ValueError, match="no samples"):
         regressor_chunked(NOMINAL, SPEC13, *(np.zeros((0, 3)),) * 3, np.zeros(0))
     assert jax.config.jax_enable_x64
+
+
+def test_calibration_uncertainty_is_the_common_scale_direction(clean):
+    """A common torque scale 1 + eps moves the estimate by eps J (linear least squares), and
+    the added covariance is rel_std^2 J J^T along exactly that direction."""
+    from ident.torque_gain import add_calibration_uncertainty
+
+    fit = identify(clean, "ls", spec=SPEC13, nominal=NOMINAL)
+    out = add_calibration_uncertainty(fit, clean, 0.005, NOMINAL)
+    eps = 0.01
+    moved = identify(clean._replace(tau=clean.tau * (1 + eps)), "ls", spec=SPEC13,
+                     nominal=NOMINAL).theta - fit.theta
+    J = moved / eps
+    np.testing.assert_allclose(out.cov - fit.cov, 0.005**2 * np.outer(J, J), rtol=1e-8,
+                               atol=1e-30)
+    assert np.all(out.std >= fit.std) and "torque-calibration" in out.message
+    np.testing.assert_allclose(out.ci95[:, 1] - out.ci95[:, 0], 2 * 1.959963984540054 * out.std)
+    with pytest.raises(ValueError, match="rel_std"):
+        add_calibration_uncertainty(fit, clean, -0.01, NOMINAL)
