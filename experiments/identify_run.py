@@ -304,7 +304,8 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
         derivatives: "butter" or "kalman" (:func:`ident.signal.ident_data_from_log`).
         cutoff_hz: [Hz] smoothing cutoff of the derivatives, or ``"auto"``: chosen by
             two-fold cross-validation of the torque prediction on the fitting cycles
-            (:func:`ident.cutoff.select_cutoff`, among ``cutoff_candidates``).
+            (:func:`ident.cutoff.select_cutoff`, among ``cutoff_candidates``; alternate
+            cycles, or alternate half cycles when a single cycle is fitted).
         holdout_cycles: last whole cycles kept out of the fit for validation (0: none).
         validation_profile: built-in profile of the different-profile validation run, or
             None to skip it (also skipped when the log has no ``true_params``).
@@ -390,10 +391,13 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
         from ident.cutoff import CUTOFF_CANDIDATES, select_cutoff
 
         t0 = time.perf_counter()
+        period = float(log.meta["profile"]["period_s"] or 1.0)
+        # alternate cycles; a single fitting cycle is split into alternate half cycles
+        fold_s = period if n_cyc - holdout_cycles >= 2 else period / 2
         cutoff_choice = select_cutoff(
             train_log, nominal, CUTOFF_CANDIDATES if cutoff_candidates is None
             else cutoff_candidates, method=derivatives, spec=model_spec("default")
-            if spec.nonlinear else spec, min_screw_speed=min_screw_speed,
+            if spec.nonlinear else spec, min_screw_speed=min_screw_speed, fold_s=fold_s,
             progress=lambda label: say(f"cross-validating the derivative cutoff: {label}"))
         cutoff_hz = cutoff_choice.cutoff_hz
         notes.append(f"derivative cutoff {cutoff_hz:g} Hz chosen by cross-validation "

@@ -135,10 +135,11 @@ def select_cutoff(log, nominal: Params, candidates=CUTOFF_CANDIDATES, *,
     if fold_s is None:
         fold_s = float(log.meta["profile"].get("period_s") or 1.0)
     t = np.asarray(log.t, dtype=np.float64)
-    n_blocks = int(math.floor((t[-1] - t[0]) * (1 + 1e-12) / fold_s)) + 1
+    duration = log.n_samples / fs
+    n_blocks = int(math.ceil(duration / fold_s - 1e-9))
     if n_blocks < 2:
-        raise ValueError(f"log: {t[-1] - t[0]:.3g} s is shorter than two fold blocks of "
-                         f"{fold_s:g} s; cross-validation needs at least two")
+        raise ValueError(f"log: {duration:.6g} s is not longer than one fold block of "
+                         f"{fold_s:g} s; cross-validation needs at least two blocks")
     trim_s = 4.0 / cands.min()  # one trim for every candidate: the same samples are scored
     rms, nrms, counts = [], [], []
     for fc in cands:

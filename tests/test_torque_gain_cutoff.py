@@ -130,7 +130,7 @@ def test_cross_validation_input_errors(shipped):
         select_cutoff(shipped, nom, (100.0, 600.0))
     with pytest.raises(ValueError, match="at least one"):
         select_cutoff(shipped, nom, ())
-    with pytest.raises(ValueError, match="shorter than two fold blocks"):
+    with pytest.raises(ValueError, match="not longer than one fold block"):
         select_cutoff(shipped, nom, (100.0,), fold_s=10.0)
     with pytest.raises(ValueError, match="need at least 100 each"):
         select_cutoff(shipped, nom, (100.0,), min_screw_speed=1e4)
