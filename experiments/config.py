@@ -26,6 +26,8 @@ load, before anything runs.
                                    # at velocity reversals the plant sticks (Stribeck), which
                                    # the fitted smooth-Coulomb model cannot represent
     torque_gains = true            # make the three torque calibrations consistent first
+    torque_calibration_std = 0.01  # per-motor torque-constant calibration std [1]; its common
+                                   # part (/ sqrt 3) goes into the intervals (0: noise only)
 
     [control]
     profile = "iso14242-walking"
@@ -73,6 +75,7 @@ class IdentifyConfig:
     prior_rel_std: float = 0.0
     min_screw_speed: float = 10.0
     torque_gains: bool = True
+    torque_calibration_std: float = 0.01
 
 
 @dataclass(frozen=True)
@@ -179,6 +182,9 @@ def _validate(cfg: PipelineConfig, src: str) -> None:
             f"expected 1 <= holdout_cycles < generate.cycles = {g.cycles}, got {i.holdout_cycles}")
     if not i.min_screw_speed >= 0:
         bad("identify", "min_screw_speed", f"expected >= 0 rad/s, got {i.min_screw_speed}")
+    if not (0 <= i.torque_calibration_std < 1):
+        bad("identify", "torque_calibration_std",
+            f"expected 0 <= std < 1 (a relative std), got {i.torque_calibration_std}")
     if not i.prior_rel_std >= 0:
         bad("identify", "prior_rel_std", f"expected >= 0 (0 = no prior), got {i.prior_rel_std}")
     if c.cycles < 1:

@@ -104,7 +104,8 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
             cutoff_hz=cfg.identify.cutoff_hz, holdout_cycles=cfg.identify.holdout_cycles,
             prior_rel_std=cfg.identify.prior_rel_std or None,
             min_screw_speed=cfg.identify.min_screw_speed,
-            torque_gains=cfg.identify.torque_gains)
+            torque_gains=cfg.identify.torque_gains,
+            torque_calibration_std=cfg.identify.torque_calibration_std)
         status = write_identify_run(ident_run, tmp / "identify")
         if status.get("params") is not None:
             raise ValueError(f"identification with {methods[0]!r} gave no usable parameters "

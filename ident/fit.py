@@ -205,7 +205,7 @@ def identify(data: IdentData, method: str = "wls", spec: IdentSpec | None = None
     if spec.nonlinear:
         pred = predict_torque(params, q, qd, qdd, load)
     else:
-        pred = tau0 + np.einsum("nkp,p->nk", Y, np.asarray(theta_full))
+        pred = tau0 + Y @ np.asarray(theta_full)
     res = np.asarray(tau) - np.asarray(pred)
     message = CODE_MESSAGES[code] + detail
     bad = _physical_violations(spec, params)

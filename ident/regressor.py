@@ -262,6 +262,10 @@ def _get(params, field, index):
     return jnp.asarray(getattr(params, field))[index]
 
 
+# The coordinate maps below are jitted (spec static): called eagerly they would dispatch one
+# small op per entry (about 15 ms per identify call at the default spec); inside traced code
+# the jit is inlined.
+@partial(jax.jit, static_argnums=0)
 def linear_coords(spec: IdentSpec, params: Params) -> jax.Array:
     """The linear coordinates theta (P,) of ``params`` (c_F, c_0 with params' radii, m_m)."""
     ren = _renamed(spec)
@@ -292,6 +296,7 @@ def _set_entries(params: Params, entries, values) -> Params:
     return params.replace(**changes)
 
 
+@partial(jax.jit, static_argnums=1)
 def with_linear_coords(params: Params, spec: IdentSpec, theta) -> Params:
     """``params`` with the linear coordinates set to theta (P,) (inverse of linear_coords).
 
@@ -317,6 +322,7 @@ def with_linear_coords(params: Params, spec: IdentSpec, theta) -> Params:
     return _set_entries(params, spec.linear, values)
 
 
+@partial(jax.jit, static_argnums=0)
 def linear_leaves(spec: IdentSpec, params: Params) -> jax.Array:
     """Raw leaf values (P,) of the linear entries (hip_mu, thrust_mu themselves, not c_F, c_0)."""
     return jnp.stack([jnp.asarray(_get(params, f, i), dtype=jnp.float64) for f, i in spec.linear])

@@ -77,8 +77,12 @@ def test_existing_run_is_refused_without_force(run_dir, capsys):
     ("[generate]\ncycles = 0\n", "cycles"),
     ("[identify]\nmethods = ['magic']\n", "unknown method"),
     ("[generate]\ncycles = 'many'\n", "expected an integer"),
+    ("[identify]\ncutoff_hz = 'fast'\n", "expected a number \\[Hz\\] or \"auto\""),
+    ("[identify]\ncutoff_hz = -5.0\n", "cutoff_hz"),
+    ("[identify]\ntorque_calibration_std = 1.5\n", "torque_calibration_std"),
 ])
 def test_bad_config_fails_with_a_clear_message(tmp_path, text, match):
+    """Each bad value is named (file, table, key) before anything runs."""
     f = tmp_path / "bad.toml"
     f.write_text(text)
     with pytest.raises(ConfigError, match=match):
@@ -100,3 +104,12 @@ def test_profile_outside_the_workspace_fails_before_simulation(tmp_path, capsys)
     assert cli.main(["pipeline", "--config", str(cfg), "--out", str(out)]) == 2
     assert "workspace" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_cutoff_auto_and_number_both_load(tmp_path):
+    f = tmp_path / "c.toml"
+    f.write_text("[identify]\ncutoff_hz = 80\n")
+    assert load_config(f).identify.cutoff_hz == 80.0
+    f.write_text('[identify]\ncutoff_hz = "auto"\ntorque_gains = false\n')
+    cfg = load_config(f)
+    assert cfg.identify.cutoff_hz == "auto" and cfg.identify.torque_gains is False
