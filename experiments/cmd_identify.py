@@ -90,7 +90,8 @@ def run(args) -> int:
     log_path = _log_path(Path(args.dataset))
     from ident.cutoff import CUTOFF_CANDIDATES
 
-    n_stages = (3 + len(methods) + 2 + (len(CUTOFF_CANDIDATES) if args.cutoff_hz == "auto" else 0)
+    n_stages = (3 + len(methods) + 2
+                + (len(CUTOFF_CANDIDATES) + 1 if args.cutoff_hz == "auto" else 0)
                 + (0 if args.no_torque_gains else 1))
     bar = None
     if not args.no_progress:

@@ -139,6 +139,8 @@ class IdentifyRun:
         gains: :class:`ident.torque_gain.TorqueGains` when the torques were rescaled.
         gains_truth: (3,) the true mean-one scales of a synthetic log (from its seed and
             sensor configuration), else None.
+        sensitivity: the first method's estimates refitted at the neighbouring candidate
+            cutoffs (:func:`_cutoff_sensitivity`), when the cutoff was cross-validated.
     """
 
     methods: tuple[str, ...]
@@ -151,6 +153,7 @@ class IdentifyRun:
     cutoff: object = None
     gains: object = None
     gains_truth: np.ndarray | None = None
+    sensitivity: dict | None = None
 
 
 def _screw_speed_min(params, data) -> np.ndarray:
@@ -242,6 +245,44 @@ def _plant_of(meta, true):
     sensors = SensorConfig.make(**extra["sensors"]) if "sensors" in extra else \
         SensorConfig.default()
     return plant, sensors
+
+
+def _cutoff_sensitivity(fit, choice, cutoff_hz, train_log, nominal, derivatives, spec, prior,
+                        min_screw_speed, gains_on) -> dict:
+    """The fit repeated at the candidate cutoffs next to the chosen one (same processing).
+
+    The derivative estimate is the one input error the intervals do not contain; how far
+    the estimates move between neighbouring cutoffs, whose cross-validated errors are close
+    to the best one's, is a direct look at its size. Returns plain JSON: ``cutoffs_hz``,
+    ``shift_pct`` (quantity -> [% change at each neighbour]), ``std_pct`` and
+    ``max_shift_over_std`` (per quantity, in the fit's order).
+    """
+    from ident.fit import identify
+    from ident.signal import ident_data_from_log
+    from ident.torque_gain import apply_torque_gains, estimate_torque_gains
+
+    cands = [float(c) for c in choice.candidates]
+    i = cands.index(float(cutoff_hz))
+    neigh = [cands[j] for j in (i - 1, i + 1) if 0 <= j < len(cands)]
+    method = "ls" if fit.method == "ls" else "wls"
+    shifts, used = [], []
+    for fc in neigh:
+        d = ident_data_from_log(train_log, nominal, method=derivatives, cutoff_hz=fc)
+        if min_screw_speed > 0:
+            d = _select(d, _screw_speed_min(nominal, d) > min_screw_speed)
+        if gains_on:
+            d = apply_torque_gains(d, estimate_torque_gains(d, spec, nominal))
+        f = identify(d, method, spec=spec, nominal=nominal, prior=prior)
+        if f.names != fit.names:  # another base: not comparable entry by entry
+            continue
+        used.append(fc)
+        shifts.append(100 * (f.theta - fit.theta) / np.abs(fit.theta))
+    sh = np.asarray(shifts).reshape(len(used), len(fit.names))
+    std_pct = 100 * fit.std / np.abs(fit.theta)
+    ratio = np.max(np.abs(sh), axis=0) / std_pct if used else np.zeros(len(fit.names))
+    return {"cutoffs_hz": used, "chosen_hz": float(cutoff_hz),
+            "shift_pct": {n: sh[:, k].tolist() for k, n in enumerate(fit.names)},
+            "std_pct": std_pct.tolist(), "max_shift_over_std": ratio.tolist()}
 
 
 def _true_torque_scales(meta, true) -> np.ndarray:
@@ -467,6 +508,21 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
                                             " (torque gains off: the per-motor errors bias "
                                             "the shared parameters)"))
 
+    sensitivity = None
+    if cutoff_choice is not None and not spec.nonlinear and len(cutoff_choice.candidates) > 1:
+        t0 = time.perf_counter()
+        say("cutoff sensitivity")
+        sensitivity = _cutoff_sensitivity(
+            fits[methods[0]], cutoff_choice, cutoff_hz, train_log, nominal, derivatives, spec,
+            prior, min_screw_speed, gains is not None)
+        big = [n for n, r in zip(fits[methods[0]].names, sensitivity["max_shift_over_std"],
+                                 strict=True) if r > 1]
+        if big:
+            notes.append("the neighbouring derivative cutoffs move " + ", ".join(big)
+                         + " by more than their std: their intervals do not contain that "
+                         "processing error (table 'Sensitivity to the derivative cutoff')")
+        timings["cutoff_sensitivity"] = time.perf_counter() - t0
+
     validation = {m: [] for m in methods}
     if held is not None:
         say("validation: held-out cycles")
@@ -529,6 +585,7 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
         "holdout_cycles": int(holdout_cycles), "validation_profile": validation_profile,
         "validation_cycles": int(validation_cycles), "validation_seed": int(validation_seed),
         "cutoff_selection": None if cutoff_choice is None else cutoff_choice.to_json_dict(),
+        "cutoff_sensitivity": sensitivity,
         "torque_gains": None if gains is None else {
             **gains.to_json_dict(),
             "truth_scale": None if gains_truth is None else gains_truth.tolist()},
@@ -539,7 +596,8 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
     }
     return IdentifyRun(methods=methods, fits=fits, validation=validation, truth=truth,
                        notes=tuple(notes), config=config, timings=timings,
-                       cutoff=cutoff_choice, gains=gains, gains_truth=gains_truth)
+                       cutoff=cutoff_choice, gains=gains, gains_truth=gains_truth,
+                       sensitivity=sensitivity)
 
 
 # --------------------------------------------------------------------------------- output
@@ -588,6 +646,21 @@ def _report(run: IdentifyRun, exports: dict) -> str:
             lines += ["| motor | scale | std | truth (from the log's seed) |", "|---|---|---|---|"]
             lines += [f"| {i + 1} | {g.scale[i]:.5f} | {g.std[i]:.5f} | "
                       f"{run.gains_truth[i]:.5f} |" for i in range(3)]
+        lines.append("")
+    if run.sensitivity is not None and run.sensitivity["cutoffs_hz"]:
+        sv = run.sensitivity
+        fit = run.fits[run.methods[0]]
+        cols = " | ".join(f"at {c:g} Hz" for c in sv["cutoffs_hz"])
+        lines += ["## Sensitivity to the derivative cutoff", "",
+                  f"{run.methods[0]} refitted at the neighbouring candidate cutoffs (change of "
+                  f"each estimate in %, against its std in % at {sv['chosen_hz']:g} Hz). A "
+                  "shift larger than the std is processing error the interval does not "
+                  "contain.", "", f"| quantity | {cols} | std | max shift / std |",
+                  "|---|" + "---|" * (len(sv["cutoffs_hz"]) + 2)]
+        for k, n in enumerate(fit.names):
+            vals = " | ".join(f"{v:+.2f} %" for v in sv["shift_pct"][n])
+            lines.append(f"| {n} | {vals} | {sv['std_pct'][k]:.2f} % | "
+                         f"{sv['max_shift_over_std'][k]:.2f} |")
         lines.append("")
     lines += ["## Validation (NRMS per screw)", "",
               f"'moving': samples with every screw faster than "

@@ -182,6 +182,16 @@ def test_shipped_fit_meets_the_accuracy_targets(shipped_run):
     assert truth is not None
     assert np.all(np.abs(g.scale - truth) < 4 * g.std), (g.scale - truth) / g.std
     assert shipped_run.config["cutoff_selection"]["cutoff_hz"] >= 50  # far above 20 Hz
+    # the processing check: the first method refitted at the neighbouring candidates
+    sv, fit = shipped_run.sensitivity, shipped_run.fits["ls"]
+    cands = shipped_run.cutoff.candidates.tolist()
+    i = cands.index(shipped_run.cutoff.cutoff_hz)
+    assert sv["cutoffs_hz"] == [c for j, c in enumerate(cands) if abs(j - i) == 1]
+    assert list(sv["shift_pct"]) == list(fit.names)
+    for k, n in enumerate(fit.names):
+        shift = np.abs(sv["shift_pct"][n])
+        assert np.all(shift > 0)  # another cutoff moves every estimate a little
+        assert sv["max_shift_over_std"][k] == pytest.approx(shift.max() / sv["std_pct"][k])
     for r in shipped_run.truth["wls"]:
         if r.name in ("c_0", "lever_I_t"):
             assert r.inside_ci95, r
