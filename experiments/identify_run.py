@@ -401,6 +401,9 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
                                     and math.isfinite(cutoff_hz) and cutoff_hz > 0)):
         raise ValueError(f"cutoff_hz: expected a positive number [Hz] or 'auto', got "
                          f"{cutoff_hz!r}")
+    if not (math.isfinite(torque_calibration_std) and torque_calibration_std >= 0):
+        raise ValueError(f"torque_calibration_std: expected a finite value >= 0, got "
+                         f"{torque_calibration_std}")
     if derivatives not in ("butter", "kalman"):
         raise ValueError(f"derivatives: expected 'butter' or 'kalman', got {derivatives!r}")
     if not (isinstance(holdout_cycles, int) and holdout_cycles >= 0):
@@ -483,9 +486,6 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
         timings["torque_gains"] = time.perf_counter() - t0
     dhash = f"{log.content_hash()}:cycles[0:{n_cyc - holdout_cycles})"
 
-    if not (math.isfinite(torque_calibration_std) and torque_calibration_std >= 0):
-        raise ValueError(f"torque_calibration_std: expected a finite value >= 0, got "
-                         f"{torque_calibration_std}")
     cal_std = torque_calibration_std / math.sqrt(3.0) if gains is not None else 0.0
     fits = {}
     for m in methods:

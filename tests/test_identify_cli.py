@@ -212,3 +212,23 @@ def test_shipped_write_reports_unexported_fit(shipped_run, tmp_path):
         assert "NONPHYSICAL" in (tmp_path / "r" / "report.md").read_text()
     with pytest.raises(FileExistsError):
         write_identify_run(shipped_run, tmp_path / "r")
+
+
+@pytest.mark.parametrize("kw, match", [
+    ({"cutoff_hz": "fast"}, "cutoff_hz"), ({"cutoff_hz": -1.0}, "cutoff_hz"),
+    ({"cutoff_hz": True}, "cutoff_hz"), ({"torque_calibration_std": -0.1},
+                                         "torque_calibration_std"),
+    ({"torque_calibration_std": float("nan")}, "torque_calibration_std"),
+])
+def test_identify_dataset_option_errors_come_first(tmp_path, kw, match):
+    """Bad options are named before the log is even read (the path does not exist)."""
+    with pytest.raises(ValueError, match=match):
+        identify_dataset(tmp_path / "missing.csv", **kw)
+
+
+def test_cli_cutoff_argument(capsys, tmp_path):
+    with pytest.raises(SystemExit) as ex:  # argparse's usage error
+        main(["identify", str(tmp_path), "--out", str(tmp_path / "o"), "--cutoff-hz", "fast"])
+    assert ex.value.code == 2
+    assert "expected 'auto' or a number" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
