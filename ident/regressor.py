@@ -43,6 +43,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ident.chunks import CHUNK, map_chunks
 from ident.dynamics import torque
 from ident.params import FIELD_DOCS, Params
 
@@ -396,34 +397,9 @@ def regressor(params: Params, spec: IdentSpec, q, qd, qdd, load):
     return jax.vmap(one)(q, qd, qdd, load)
 
 
-REGRESSOR_CHUNK = 4096
-"""Samples per call of :func:`regressor` in :func:`regressor_chunked` (a 4096-sample chunk of
-the default spec takes a few ms, so the per-call dispatch, ~0.1 ms, stays small)."""
-
-
-def _chunked_host(fn, arrays, chunk):
-    """Run ``fn`` (jitted, per-sample outputs along axis 0) over fixed-size row chunks.
-
-    The last chunk is padded by repeating its final row (host-side, so no device op of a new
-    shape is compiled) and the padding is dropped; outputs are NumPy arrays.
-    """
-    arrays = [np.asarray(a, dtype=np.float64) for a in arrays]
-    n = int(arrays[0].shape[0])
-    if n == 0:
-        raise ValueError("no samples")
-    outs = None
-    for s0 in range(0, n, chunk):
-        part = [a[s0:s0 + chunk] for a in arrays]
-        m = int(part[0].shape[0])
-        if m < chunk:
-            part = [np.concatenate([a, np.repeat(a[-1:], chunk - m, axis=0)]) for a in part]
-        res = jax.device_get(fn(*part))
-        res = res if isinstance(res, tuple) else (res,)
-        if outs is None:
-            outs = [np.empty((n,) + r.shape[1:]) for r in res]
-        for o, r in zip(outs, res, strict=True):
-            o[s0:s0 + m] = r[:m]
-    return tuple(outs)
+REGRESSOR_CHUNK = CHUNK
+"""Samples per call of :func:`regressor` in :func:`regressor_chunked`
+(:data:`ident.chunks.CHUNK`)."""
 
 
 def regressor_chunked(params: Params, spec: IdentSpec, q, qd, qdd, load,
@@ -434,18 +410,21 @@ def regressor_chunked(params: Params, spec: IdentSpec, q, qd, qdd, load,
     spec), which a cross-validation or a study that fits data sets of many sizes would pay
     each time. Here the samples go through in chunks of ``chunk`` rows, the last one padded
     by repeating its final sample (the padded rows are dropped), so every N uses the same
-    compiled program. Same values as :func:`regressor` (the same per-sample computation).
+    compiled program (:func:`ident.chunks.map_chunks`). Same values as :func:`regressor` (the
+    same per-sample computation).
     Concrete arrays only: inside traced code call :func:`regressor`.
 
     Returns:
         ``(Y, tau0)`` as :func:`regressor`, as NumPy arrays: (N, 3, P) and (N, 3).
     """
-    return _chunked_host(lambda *a: regressor(params, spec, *a), (q, qd, qdd, load), chunk)
+    return map_chunks(lambda *a: regressor(params, spec, *a),
+                      *(np.asarray(a, dtype=np.float64) for a in (q, qd, qdd, load)), chunk=chunk)
 
 
 def predict_torque_chunked(params: Params, q, qd, qdd, load, chunk: int = REGRESSOR_CHUNK):
     """:func:`predict_torque` in fixed-size chunks (one compilation for every N); (N, 3)."""
-    return _chunked_host(lambda *a: _torque_jit(params, *a), (q, qd, qdd, load), chunk)[0]
+    return map_chunks(lambda *a: _torque_jit(params, *a),
+                      *(np.asarray(a, dtype=np.float64) for a in (q, qd, qdd, load)), chunk=chunk)
 
 
 def predict_torque(params: Params, q, qd, qdd, load):

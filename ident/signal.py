@@ -53,6 +53,7 @@ from filterpy.common import Q_continuous_white_noise
 from filterpy.kalman import KalmanFilter
 from scipy import signal as sps
 
+from ident.chunks import map_chunks
 from ident.forward_kinematics import FK_MESSAGES, forward_kinematics, screw_angles_to_displacement
 from ident.ident_data import IdentData
 from ident.kinematics import kinematics
@@ -96,7 +97,6 @@ DEFAULT_AHRS_STD = math.radians(0.1)
 """[rad] AHRS angle noise assumed for the attitude smoother (0.1 deg, a typical MEMS AHRS
 dynamic accuracy; the paper gives none)."""
 
-_CHUNK = 4096  # samples per jitted kinematics call (one compilation for every log length)
 _KALMAN_MODELS = {"ca": 3, "cj": 4}  # state dimension: position and d - 1 derivatives
 _MAX_MODAL_COND = 1e8  # modal LTI recursion round-off ~ cond * 1e-16: keep below 1e-8
 
@@ -489,7 +489,7 @@ def screw_to_gait(params: Params, theta, q0=None, tol: float = 1e-12, first_samp
             raise ValueError(f"q0: non-finite start at sample {i}")
     L1 = np.asarray(screw_angles_to_displacement(params, theta))
     starts = np.broadcast_to(np.zeros(3) if q0 is None else q0, theta.shape)
-    res = _chunked(lambda L, s: forward_kinematics(params, L, s, tol=tol), L1, starts)
+    res = map_chunks(lambda L, s: forward_kinematics(params, L, s, tol=tol), L1, starts)
     code = np.asarray(res.code)
     bad = np.flatnonzero(code != 0)
     if bad.size:
@@ -501,21 +501,6 @@ def screw_to_gait(params: Params, theta, q0=None, tol: float = 1e-12, first_samp
             f"{float(res.residual[i]):.3g} m); {bad.size} of {code.size} samples failed"
         )
     return np.asarray(res.q), code
-
-
-def _chunked(fn, *arrays, chunk: int = _CHUNK):
-    """Apply a jitted ``fn`` to (N, ...) arrays in fixed-size chunks (the last one padded by
-    repeating its final sample), so that every N reuses one compilation; returns numpy."""
-    n = arrays[0].shape[0]
-    outs = []
-    for lo in range(0, n, chunk):
-        part = [a[lo:lo + chunk] for a in arrays]
-        m = part[0].shape[0]
-        if m < chunk:
-            part = [np.concatenate([p, np.repeat(p[-1:], chunk - m, axis=0)]) for p in part]
-        res = fn(*(jnp.asarray(p) for p in part))
-        outs.append(jax.tree_util.tree_map(lambda v, m=m: np.asarray(v)[:m], res))
-    return jax.tree_util.tree_map(lambda *v: np.concatenate(v, axis=0), *outs)
 
 
 @jax.jit
@@ -555,7 +540,7 @@ def gait_rates(params: Params, q, theta_d, theta_dd, min_det: float = 1e-6):
         raise ValueError(f"q, theta_d, theta_dd: expected equal shapes (N, 3), got {q.shape}, "
                          f"{theta_d.shape}, {theta_dd.shape}")
     c = params.screw_lead / (2 * np.pi)
-    qd, qdd, rel_det = _chunked(lambda *a: _gait_rates(params, *a), q, c * theta_d,
+    qd, qdd, rel_det = map_chunks(lambda *a: _gait_rates(params, *a), q, c * theta_d,
                                 c * theta_dd)
     rel_det = np.asarray(rel_det)
     bad = np.flatnonzero(np.abs(rel_det) < min_det)

@@ -1,0 +1,52 @@
+"""Fixed-size chunking of jitted per-sample functions on host arrays.
+
+A jitted function compiles anew for every input shape, so calling it on logs and data sets
+of many lengths (a cross-validation, a study, a second log) pays the compilation each time.
+:func:`map_chunks` feeds it fixed-size row chunks instead, the last one padded on the host by
+repeating its final row, so every N uses one compiled program.
+"""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+
+__all__ = ["CHUNK", "map_chunks"]
+
+CHUNK = 4096
+"""Rows per call (a 4096-sample chunk of the kinematics or the regressor takes a few ms, so
+the per-call dispatch, ~0.1 ms, stays small)."""
+
+
+def map_chunks(fn, *arrays, chunk: int = CHUNK):
+    """``fn(*arrays)`` computed ``chunk`` rows at a time; per-sample outputs along axis 0.
+
+    Args:
+        fn: jitted function of (chunk, ...) arrays whose every output leaf has the chunk's
+            rows along axis 0.
+        *arrays: (N, ...) arrays, N >= 1.
+        chunk: rows per call.
+
+    Returns:
+        ``fn``'s output pytree with NumPy leaves of N rows (the padded rows dropped, dtypes
+        kept).
+
+    Raises:
+        ValueError: no samples.
+    """
+    arrays = [np.asarray(a) for a in arrays]
+    n = int(arrays[0].shape[0])
+    if n == 0:
+        raise ValueError("map_chunks: no samples")
+    outs, treedef = None, None
+    for s0 in range(0, n, chunk):
+        part = [a[s0:s0 + chunk] for a in arrays]
+        m = int(part[0].shape[0])
+        if m < chunk:  # host-side padding: no device op of a new shape
+            part = [np.concatenate([a, np.repeat(a[-1:], chunk - m, axis=0)]) for a in part]
+        leaves, treedef = jax.tree_util.tree_flatten(jax.device_get(fn(*part)))
+        if outs is None:
+            outs = [np.empty((n,) + v.shape[1:], dtype=v.dtype) for v in leaves]
+        for o, v in zip(outs, leaves, strict=True):
+            o[s0:s0 + m] = v[:m]
+    return jax.tree_util.tree_unflatten(treedef, outs)
