@@ -156,19 +156,8 @@ class IdentifyRun:
     sensitivity: dict | None = None
 
 
-def _screw_speed_min(params, data) -> np.ndarray:
-    from ident.cutoff import screw_speed_min
-
-    return screw_speed_min(params, data)
-
-
-def _select(data, mask):
-    from ident.ident_data import IdentData
-
-    return IdentData(*(np.asarray(getattr(data, f))[mask] for f in IdentData._fields))
-
-
 def _validate(fit, data, t, name, reversal_speed) -> Validation:
+    from ident.cutoff import screw_speed_min
     from ident.regressor import predict_torque
 
     pred = np.asarray(predict_torque(fit.params, data.q, data.qd, data.qdd, data.load))
@@ -176,7 +165,7 @@ def _validate(fit, data, t, name, reversal_speed) -> Validation:
     r = tau - pred
     rms = np.sqrt(np.mean(r**2, axis=0))
     ref = np.sqrt(np.mean(tau**2, axis=0))
-    moving = _screw_speed_min(fit.params, data) > reversal_speed
+    moving = screw_speed_min(fit.params, data) > reversal_speed
     if moving.any():
         nm = np.sqrt(np.sum(r[moving] ** 2, axis=0) / np.sum(tau[moving] ** 2, axis=0))
     else:
@@ -257,6 +246,7 @@ def _cutoff_sensitivity(fit, choice, cutoff_hz, train_log, nominal, derivatives,
     ``shift_pct`` (quantity -> [% change at each neighbour]), ``std_pct`` and
     ``max_shift_over_std`` (per quantity, in the fit's order).
     """
+    from ident.cutoff import screw_speed_min
     from ident.fit import identify
     from ident.signal import ident_data_from_log
     from ident.torque_gain import apply_torque_gains, estimate_torque_gains
@@ -269,7 +259,7 @@ def _cutoff_sensitivity(fit, choice, cutoff_hz, train_log, nominal, derivatives,
     for fc in neigh:
         d = ident_data_from_log(train_log, nominal, method=derivatives, cutoff_hz=fc)
         if min_screw_speed > 0:
-            d = _select(d, _screw_speed_min(nominal, d) > min_screw_speed)
+            d = d.select(screw_speed_min(nominal, d) > min_screw_speed)
         if gains_on:
             d = apply_torque_gains(d, estimate_torque_gains(d, spec, nominal))
         f = identify(d, method, spec=spec, nominal=nominal, prior=prior)
@@ -380,6 +370,7 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
             after ``min_screw_speed``.
     """
     import ident
+    from ident.cutoff import screw_speed_min
     from ident.fit import METHODS, Prior, identify
     from ident.logs import RunLog, read_log
     from ident.params_io import params_from_json_dict
@@ -460,13 +451,13 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
     data, _ = prep(train_log)
     held = prep(log.slice_cycles(n_cyc - holdout_cycles, n_cyc)) if holdout_cycles else None
     if min_screw_speed > 0:
-        keep = _screw_speed_min(nominal, data) > min_screw_speed
+        keep = screw_speed_min(nominal, data) > min_screw_speed
         if keep.sum() < 100:
             raise ValueError(f"min_screw_speed = {min_screw_speed} rad/s leaves {keep.sum()} of "
                              f"{data.n_samples} samples; need at least 100")
         notes.append(f"fit on {int(keep.sum())} of {data.n_samples} samples: those with every "
                      f"screw faster than {min_screw_speed:g} rad/s (velocity reversals excluded)")
-        data = _select(data, keep)
+        data = data.select(keep)
     timings["derivatives"] = time.perf_counter() - t0
     gains = None
     if torque_gains:
@@ -487,16 +478,19 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
     dhash = f"{log.content_hash()}:cycles[0:{n_cyc - holdout_cycles})"
 
     cal_std = torque_calibration_std / math.sqrt(3.0) if gains is not None else 0.0
+    direction = None
+    if cal_std > 0 and not spec.nonlinear:
+        from ident.torque_gain import add_calibration_uncertainty, calibration_direction
+
+        direction = calibration_direction(data, spec, nominal)  # one for every method
     fits = {}
     for m in methods:
         t0 = time.perf_counter()
         say(f"fit {m}")
         fits[m] = identify(data, m, spec=spec, nominal=nominal, prior=prior,
                            dataset_hash=f"sha256:{dhash}")
-        if cal_std > 0 and not spec.nonlinear:
-            from ident.torque_gain import add_calibration_uncertainty
-
-            fits[m] = add_calibration_uncertainty(fits[m], data, cal_std, nominal)
+        if direction is not None:
+            fits[m] = add_calibration_uncertainty(fits[m], data, cal_std, nominal, direction)
         timings[f"fit_{m}"] = time.perf_counter() - t0
     if cal_std > 0 and not spec.nonlinear:
         notes.append(f"intervals include the common torque-calibration uncertainty "

@@ -31,10 +31,14 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
+from ident.chunks import map_chunks
 from ident.fit import identify
 from ident.ident_data import IdentData
+from ident.kinematics import kinematics
 from ident.params import Params
 from ident.regressor import IdentSpec, predict_torque_chunked
 
@@ -82,18 +86,17 @@ class CutoffChoice(NamedTuple):
 
 
 def screw_speed_min(params: Params, data: IdentData) -> np.ndarray:
-    """(N,) [rad/s] the smallest |theta-dot| over the three screws at each sample."""
-    import jax.numpy as jnp
+    """(N,) [rad/s] the smallest |theta-dot| over the three screws at each sample.
 
-    from ident.kinematics import kinematics
-
-    k = kinematics(params, jnp.asarray(data.q), jnp.asarray(data.qd), jnp.asarray(data.qdd))
-    thd = 2 * np.pi * np.asarray(k.Ld) / float(params.screw_lead)
-    return np.min(np.abs(thd), axis=1)
+    In fixed-size chunks (:func:`ident.chunks.map_chunks`): one compilation for every N.
+    """
+    return map_chunks(lambda q, qd: _screw_speed_min(params, q, qd), data.q, data.qd)
 
 
-def _subset(data: IdentData, mask) -> IdentData:
-    return IdentData(*(np.asarray(v)[mask] for v in data))
+@jax.jit
+def _screw_speed_min(params, q, qd):
+    thd = 2 * jnp.pi * kinematics(params, q, qd, jnp.zeros_like(q)).Ld / params.screw_lead
+    return jnp.min(jnp.abs(thd), axis=1)
 
 
 def select_cutoff(log, nominal: Params, candidates=CUTOFF_CANDIDATES, *,
@@ -160,8 +163,8 @@ def select_cutoff(log, nominal: Params, candidates=CUTOFF_CANDIDATES, *,
                 raise ValueError(f"cutoff {fc:g} Hz, fold {f}: {int(train.sum())} fitting and "
                                  f"{int(test.sum())} scoring samples; need at least 100 each "
                                  "(a longer log, or a lower min_screw_speed)")
-            fit = identify(_subset(d, train), "ls", spec=spec, nominal=nominal)
-            dt = _subset(d, test)
+            fit = identify(d.select(train), "ls", spec=spec, nominal=nominal)
+            dt = d.select(test)
             r = np.asarray(dt.tau) - predict_torque_chunked(fit.params, dt.q, dt.qd, dt.qdd,
                                                             dt.load)
             sse += np.sum(r**2, axis=0)

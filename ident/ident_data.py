@@ -146,3 +146,11 @@ class IdentData(NamedTuple):
     def slice(self, start: int, stop: int) -> IdentData:
         """Samples ``start:stop`` (Python slice semantics) of every field."""
         return IdentData(*(getattr(self, f)[start:stop] for f in IdentData._fields))
+
+    def select(self, mask) -> IdentData:
+        """The samples where the boolean (N,) ``mask`` is true, as NumPy arrays."""
+        mask = np.asarray(mask)
+        if mask.dtype != bool or mask.shape != (self.n_samples,):
+            raise ValueError(f"IdentData.select: expected a boolean mask of shape "
+                             f"({self.n_samples},), got {mask.dtype} {mask.shape}")
+        return IdentData(*(np.asarray(getattr(self, f))[mask] for f in IdentData._fields))

@@ -66,7 +66,7 @@ from ident.regressor import (
 )
 
 __all__ = ["TorqueGains", "estimate_torque_gains", "apply_torque_gains",
-           "add_calibration_uncertainty", "GAIN_SCALE"]
+           "calibration_direction", "add_calibration_uncertainty", "GAIN_SCALE"]
 
 GAIN_SCALE = 0.01
 """[1] column scale of the delta coordinates (a per-cent calibration error)."""
@@ -156,14 +156,31 @@ def apply_torque_gains(data: IdentData, gains: TorqueGains) -> IdentData:
     return data._replace(tau=np.asarray(data.tau, dtype=np.float64) * gains.scale[None, :])
 
 
+def calibration_direction(data: IdentData, spec: IdentSpec,
+                          nominal: Params | None = None) -> tuple[tuple[str, ...], np.ndarray]:
+    """(base parameter names, J): how a common torque scale 1 + c moves the estimates.
+
+    J = d(estimate)/dc = ``identify(2 tau) - identify(tau)`` with ``"ls"`` (exact: the
+    least-squares estimate is linear in the torque). It depends only on the data and the
+    spec, so one J serves every method fitted to the same data.
+    """
+    from ident.fit import identify
+
+    nominal = default_params() if nominal is None else nominal
+    tau = np.asarray(data.tau, dtype=np.float64)
+    one = identify(data, "ls", spec=spec, nominal=nominal)
+    two = identify(data._replace(tau=2.0 * tau), "ls", spec=spec, nominal=nominal)
+    return one.names, two.theta - one.theta
+
+
 def add_calibration_uncertainty(fit, data: IdentData, rel_std: float,
-                                nominal: Params | None = None):
+                                nominal: Params | None = None, direction=None):
     """``fit`` with a common torque-calibration uncertainty added to its covariance.
 
     The overall torque constant (the mean of the three after :func:`estimate_torque_gains`)
     is not identifiable from torque data, so its error c moves every estimate along
     J = d(estimate)/dc, the least-squares fit of the torque itself on the base columns
-    (``J = identify(2 tau) - identify(tau)`` with ``"ls"``, exact for a linear model). For a
+    (:func:`calibration_direction`, exact for a linear model). For a
     calibration error of relative std ``rel_std`` the covariance becomes
     cov + rel_std^2 J J^T, and std, 95 % intervals and relative std follow.
 
@@ -174,6 +191,8 @@ def add_calibration_uncertainty(fit, data: IdentData, rel_std: float,
         rel_std: [1] std of the common calibration error (for three independent per-motor
             errors of std e whose relative spread was removed: e / sqrt(3)).
         nominal: the fit's nominal parameters (default ``ident.default_params()``).
+        direction: :func:`calibration_direction` of ``data`` and the fit's spec, when already
+            computed (several methods on the same data); computed here otherwise.
 
     Returns:
         A new FitResult; ``message`` says what was added.
@@ -183,7 +202,6 @@ def add_calibration_uncertainty(fit, data: IdentData, rel_std: float,
     """
     import dataclasses
 
-    from ident.fit import identify
     from ident.fit_result import Z95
 
     if not (np.isfinite(rel_std) and rel_std >= 0):
@@ -191,14 +209,11 @@ def add_calibration_uncertainty(fit, data: IdentData, rel_std: float,
     if fit.spec.nonlinear:
         raise ValueError("add_calibration_uncertainty: the spec has nonlinear entries "
                          f"{[f for f, _ in fit.spec.nonlinear]}; only linear fits are supported")
-    nominal = default_params() if nominal is None else nominal
-    tau = np.asarray(data.tau, dtype=np.float64)
-    one = identify(data, "ls", spec=fit.spec, nominal=nominal)
-    two = identify(data._replace(tau=2.0 * tau), "ls", spec=fit.spec, nominal=nominal)
-    if one.names != fit.names:
+    names, J = (calibration_direction(data, fit.spec, nominal) if direction is None
+                else direction)
+    if names != fit.names:
         raise ValueError("add_calibration_uncertainty: the data's base parameters "
-                         f"{one.names} differ from the fit's {fit.names}")
-    J = two.theta - one.theta
+                         f"{names} differ from the fit's {fit.names}")
     cov = fit.cov + rel_std**2 * np.outer(J, J)
     std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     with np.errstate(divide="ignore"):

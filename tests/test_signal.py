@@ -371,3 +371,16 @@ def test_ident_data_concatenate_subsample():
         IdentData.concatenate([a, b._replace(q=b.q[:, :2])])
     with pytest.raises(ValueError, match="step"):
         a.subsample(0)
+
+
+def test_ident_data_select():
+    d = _data(10)
+    mask = np.arange(10) % 3 == 0
+    s = d.select(mask)
+    assert s.n_samples == 4
+    for f in IdentData._fields:
+        np.testing.assert_array_equal(getattr(s, f), np.asarray(getattr(d, f))[mask])
+    with pytest.raises(ValueError, match="boolean mask of shape"):
+        d.select(np.arange(10))  # indices are not a mask
+    with pytest.raises(ValueError, match=r"shape \(10,\)"):
+        d.select(mask[:5])
