@@ -54,7 +54,7 @@ from ident.fit_result import (
 from ident.ident_data import IdentData
 from ident.identifiability import (
     identifiability_from_r,
-    screw_r_factors_chunked,
+    regressor_r_chunked,
     stacked_r,
     structural_notes,
 )
@@ -69,8 +69,7 @@ from ident.regressor import (
     linear_coords,
     linear_leaves,
     nonlinear_values,
-    predict_torque,
-    regressor_chunked,
+    predict_torque_chunked,
     with_linear_coords,
     with_nonlinear_values,
 )
@@ -160,9 +159,11 @@ def identify(data: IdentData, method: str = "wls", spec: IdentSpec | None = None
     nl_scales = coordinate_scales(spec, nominal, "nonlinear") if spec.nonlinear else np.zeros(0)
 
     # host arrays from here on: an eager device op compiles anew for every sample count
-    Y, tau0 = regressor_chunked(nominal, spec, q, qd, qdd, load)
-    y = np.asarray(tau) - tau0
-    Rs = screw_r_factors_chunked(Y, y, scales_all)
+    # the regressor itself is needed only by lm/adam's uncompressed path; the linear fits and
+    # the compressed path work from the R factors
+    path = _iterative_path(spec, settings) if method in ("lm", "adam") else None
+    Y, tau0, Rs = regressor_r_chunked(nominal, spec, q, qd, qdd, load, tau, scales_all,
+                                      keep_regressor=path == "regressor")
     rep = identifiability_from_r(
         stacked_r(Rs)[:p, :p], names_all, coordinate_units(spec), scales_all, 3 * n,
         settings.rank_rtol, settings.weak_rtol, structural_notes(spec, nominal, load),
@@ -202,10 +203,9 @@ def identify(data: IdentData, method: str = "wls", spec: IdentSpec | None = None
     if not (np.all(np.isfinite(est)) and np.all(np.isfinite(cov))):
         raise RuntimeError(f"identify: non-finite estimate {est.tolist()} after code "
                            f"{code.name}; this is a bug (estimates must never be NaN)")
-    if spec.nonlinear:
-        pred = predict_torque(params, q, qd, qdd, load)
-    else:
-        pred = tau0 + Y @ np.asarray(theta_full)
+    # the model's torque at the estimate (for a linear spec the same as tau0 + Y theta to
+    # rounding, without needing the (N, 3, P) regressor)
+    pred = predict_torque_chunked(params, q, qd, qdd, load)
     res = np.asarray(tau) - np.asarray(pred)
     message = CODE_MESSAGES[code] + detail
     bad = _physical_violations(spec, params)
@@ -239,6 +239,14 @@ def identify(data: IdentData, method: str = "wls", spec: IdentSpec | None = None
         elapsed_s=time.perf_counter() - t_start, loss_history=history)
 
 
+def _iterative_path(spec: IdentSpec, settings: FitSettings) -> str:
+    """The residual path of lm/adam: the setting, or by default "direct" for nonlinear
+    entries, else "compressed" (or "regressor" with ``compress=False``)."""
+    if settings.path != "auto":
+        return settings.path
+    return "direct" if spec.nonlinear else "compressed" if settings.compress else "regressor"
+
+
 def _fit_iterative(method, spec, nominal, settings, rep, Rs, Y, tau0, arrays, ols0, theta_nom,
                    scales_all, nl_scales, prior_b):
     """LM or Adam (:mod:`ident.fit_nonlinear`) wired to the driver's quantities."""
@@ -249,10 +257,7 @@ def _fit_iterative(method, spec, nominal, settings, rep, Rs, Y, tau0, arrays, ol
     tau_rms = np.sqrt(np.mean(np.asarray(tau) ** 2, axis=0))
     sigma = np.maximum(ols0.sigma, 1e-9 * np.maximum(tau_rms, 1e-300))
     sqrt_w = 1.0 / sigma if settings.weights == "per_screw" else np.ones(3)
-    path = settings.path
-    if path == "auto":
-        path = ("direct" if spec.nonlinear else
-                "compressed" if settings.compress else "regressor")
+    path = _iterative_path(spec, settings)
     struct = fnl.Structure(spec=spec, base=tuple(base), dependent=tuple(dep), path=path,
                            has_prior=prior_b is not None)
     prob = fnl.make_problem(

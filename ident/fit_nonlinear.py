@@ -152,6 +152,10 @@ def make_problem(struct: Structure, nominal, nl_scale, Y, tau0, data_arrays, sqr
     f = partial(jnp.asarray, dtype=jnp.float64)
     q, qd, qdd, load, tau = (f(a) for a in data_arrays)
     n_rows = f(tau.size)
+    if Y is None:  # the caller kept no regressor: only the "regressor" path reads it
+        if struct.path == "regressor":
+            raise ValueError("make_problem: path 'regressor' needs Y")
+        Y = jnp.zeros((1, 3, p))
     if struct.path == "compressed":
         # the compressed rows need none of the N-sized arrays: drop them, so one compiled
         # solver serves every data length

@@ -15,7 +15,14 @@ from test_identify import NOMINAL, SIGMA, SPEC13, make_data, truth
 import ident
 from ident.cutoff import select_cutoff
 from ident.fit import identify
-from ident.identifiability import _r_update, screw_r_factors, screw_r_factors_chunked
+from ident.identifiability import (
+    _r_update,
+    _r_update_valid,
+    regressor_r_chunked,
+    screw_r_factors,
+    screw_r_factors_chunked,
+)
+from ident.regressor import _torque_jit
 from ident.logs import read_log
 from ident.regressor import (
     coordinate_scales,
@@ -97,13 +104,43 @@ def test_chunked_regressor_and_r_factor_match_the_one_shot_ones(clean):
         screw_r_factors_chunked(Yc, y, sc, chunk=300)
 
 
+def test_fused_regressor_r_pass_equals_the_two_step_one(clean):
+    """ident.identifiability.regressor_r_chunked: same Y, tau0 and R^T R as the regressor
+    followed by the R factors, with a padded last chunk (N not a multiple of the chunk)."""
+    spec = default_spec()
+    arrays = [np.asarray(a) for a in clean]
+    n = arrays[0].shape[0]
+    assert n % 512
+    Y, t0 = regressor_chunked(NOMINAL, spec, *arrays[:4])
+    sc = coordinate_scales(spec, NOMINAL)
+    R1 = screw_r_factors_chunked(Y, arrays[4] - t0, sc)
+    Yf, t0f, R2 = regressor_r_chunked(NOMINAL, spec, *arrays, sc, chunk=512)
+    # the same per-sample computation: equal to rounding
+    np.testing.assert_allclose(Yf, Y, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(t0f, t0, rtol=0, atol=1e-13)
+    g1 = np.einsum("kij,kil->kjl", R1, R1)
+    g2 = np.einsum("kij,kil->kjl", R2, R2)
+    # padded rows carry weight zero; a padded row counted would change R^T R by ~1e-3
+    np.testing.assert_allclose(g2, g1, rtol=1e-12, atol=1e-12 * np.abs(g1).max())
+    Yn, t0n, R3 = regressor_r_chunked(NOMINAL, spec, *arrays, sc, keep_regressor=False,
+                                      chunk=512)
+    assert Yn is None
+    np.testing.assert_array_equal(t0n, t0f)
+    np.testing.assert_array_equal(R3, R2)
+    with pytest.raises(ValueError, match="multiple of"):
+        regressor_r_chunked(NOMINAL, spec, *arrays, sc, chunk=300)
+
+
 def test_identify_of_a_new_sample_count_compiles_nothing(clean):
-    identify(clean, "wls", spec=SPEC13, nominal=NOMINAL)
-    sizes = (regressor._cache_size(), _r_update._cache_size())
+    jitted = (regressor, _r_update, _r_update_valid, _torque_jit)
+    for method in ("wls", "lm"):
+        identify(clean, method, spec=SPEC13, nominal=NOMINAL)
+    sizes = [f._cache_size() for f in jitted]
     for n in (777, 1601):
         sub = clean._replace(**{f: np.asarray(getattr(clean, f))[:n] for f in clean._fields})
-        identify(sub, "wls", spec=SPEC13, nominal=NOMINAL)
-    assert (regressor._cache_size(), _r_update._cache_size()) == sizes
+        for method in ("wls", "lm"):
+            identify(sub, method, spec=SPEC13, nominal=NOMINAL)
+    assert [f._cache_size() for f in jitted] == sizes
 
 
 @pytest.fixture(scope="module")
