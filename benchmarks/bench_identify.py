@@ -1,6 +1,6 @@
 """Identification of all parameters on 1e5 samples: our jitted path vs scipy least_squares.
 
-    python benchmarks/bench_identify.py [--samples 100000] [--repeats 3]
+    python benchmarks/bench_identify.py [--samples 100000] [--repeats 3]   (after pip install -e .)
 
 Data: N samples of the ISO 14242-1 profile (exact motion), torque of the calibrated true rig
 in the model structure plus 5 mN m white noise, fitted with the default spec (14 base

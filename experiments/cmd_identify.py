@@ -3,7 +3,8 @@
     hipsim identify DATASET --method wls [--method lm ...] --out RUN_DIR [--force]
                     [--derivatives butter|kalman] [--cutoff-hz auto|HZ] [--holdout-cycles 2]
                     [--no-validation-profile] [--model default|stribeck]
-                    [--prior-rel-std R] [--min-screw-speed 10] [--no-torque-gains]
+                    [--prior-rel-std R] [--min-screw-speed 10] [--reversal-guard-ms 0]
+                    [--no-torque-gains]
 
 DATASET is a log (``log.csv``/``log.parquet``, or a directory holding exactly one ``log``
 table, e.g. the output of ``hipsim generate``). RUN_DIR gets ``params.json`` (the first
@@ -64,6 +65,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="fit only samples with every |screw rate| above this [rad/s]; the "
                         "reversals, where the plant sticks and the Stribeck excess lives, are "
                         "left out (default %(default)s; 0: all)")
+    p.add_argument("--reversal-guard-ms", type=float, default=0.0,
+                   help="with --min-screw-speed, also leave out the samples this close to a "
+                        "slower one [ms]: the derivative filter smears a reversal's "
+                        "acceleration step over a few of its time constants (default "
+                        "%(default)s: none; 10-20 ms removes that bias on low-noise data)")
     p.add_argument("--no-torque-gains", action="store_true",
                    help="do not rescale the three measured torques to a consistent "
                         "calibration before fitting (ident.torque_gain)")
@@ -114,6 +120,7 @@ def run(args) -> int:
             validation_profile=None if args.no_validation_profile else args.validation_profile,
             progress=progress, model=args.model, prior_rel_std=args.prior_rel_std,
             min_screw_speed=args.min_screw_speed, torque_gains=not args.no_torque_gains,
+            reversal_guard_s=args.reversal_guard_ms / 1000.0,
             torque_calibration_std=args.torque_calibration_std)
     finally:
         if bar is not None:

@@ -25,6 +25,8 @@ load, before anything runs.
     min_screw_speed = 10.0         # [rad/s] fit only samples where every screw turns faster:
                                    # at velocity reversals the plant sticks (Stribeck), which
                                    # the fitted smooth-Coulomb model cannot represent
+    reversal_guard_s = 0.0         # [s] also leave out samples this close to a slower one
+                                   # (derivative smear at the reversals; 0: none)
     torque_gains = true            # make the three torque calibrations consistent first
     torque_calibration_std = 0.01  # per-motor torque-constant calibration std [1]; its common
                                    # part (/ sqrt 3) goes into the intervals (0: noise only)
@@ -44,6 +46,7 @@ load, before anything runs.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -74,6 +77,7 @@ class IdentifyConfig:
     holdout_cycles: int = 2
     prior_rel_std: float = 0.0
     min_screw_speed: float = 10.0
+    reversal_guard_s: float = 0.0
     torque_gains: bool = True
     torque_calibration_std: float = 0.01
 
@@ -182,6 +186,8 @@ def _validate(cfg: PipelineConfig, src: str) -> None:
             f"expected 1 <= holdout_cycles < generate.cycles = {g.cycles}, got {i.holdout_cycles}")
     if not i.min_screw_speed >= 0:
         bad("identify", "min_screw_speed", f"expected >= 0 rad/s, got {i.min_screw_speed}")
+    if not (math.isfinite(i.reversal_guard_s) and i.reversal_guard_s >= 0):
+        bad("identify", "reversal_guard_s", f"expected >= 0 s, got {i.reversal_guard_s}")
     if not (0 <= i.torque_calibration_std < 1):
         bad("identify", "torque_calibration_std",
             f"expected 0 <= std < 1 (a relative std), got {i.torque_calibration_std}")

@@ -60,6 +60,11 @@ __all__ = [
 
 SCHEMA = "hipsim.identify/1"
 MODELS = ("default", "stribeck")
+REVERSAL_GUARD_S = 0.0
+"""[s] default reversal guard of the fit (:func:`ident.cutoff.moving_mask`): none. On the
+simulated rig with ideal sensors a 10-20 ms guard removes the last 0.1-0.2 % of derivative
+bias next to the reversals, but with the default sensor noise the samples it drops cost more
+precision than the bias it removes (``docs/identification.md``, "Reversal guard")."""
 """Fitted model structures: ``default`` (MODEL.md: inertia, eq. 16, screw Coulomb + viscous)
 and ``stribeck`` (the same plus the screw Stribeck excess at the nominal Stribeck velocity)."""
 
@@ -237,7 +242,7 @@ def _plant_of(meta, true):
 
 
 def _cutoff_sensitivity(fit, choice, cutoff_hz, train_log, nominal, derivatives, spec, prior,
-                        min_screw_speed, gains_on) -> dict:
+                        min_screw_speed, gains_on, guard) -> dict:
     """The fit repeated at the candidate cutoffs next to the chosen one (same processing).
 
     The derivative estimate is the one input error the intervals do not contain; how far
@@ -246,7 +251,7 @@ def _cutoff_sensitivity(fit, choice, cutoff_hz, train_log, nominal, derivatives,
     ``shift_pct`` (quantity -> [% change at each neighbour]), ``std_pct`` and
     ``max_shift_over_std`` (per quantity, in the fit's order).
     """
-    from ident.cutoff import screw_speed_min
+    from ident.cutoff import moving_mask
     from ident.fit import identify
     from ident.signal import ident_data_from_log
     from ident.torque_gain import apply_torque_gains, estimate_torque_gains
@@ -258,8 +263,7 @@ def _cutoff_sensitivity(fit, choice, cutoff_hz, train_log, nominal, derivatives,
     shifts, used = [], []
     for fc in neigh:
         d = ident_data_from_log(train_log, nominal, method=derivatives, cutoff_hz=fc)
-        if min_screw_speed > 0:
-            d = d.select(screw_speed_min(nominal, d) > min_screw_speed)
+        d = d.select(moving_mask(nominal, d, min_screw_speed, guard))
         if gains_on:
             d = apply_torque_gains(d, estimate_torque_gains(d, spec, nominal))
         f = identify(d, method, spec=spec, nominal=nominal, prior=prior)
@@ -326,7 +330,8 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
                      reversal_speed: float = 5.0, validation_cycles: int = 2,
                      validation_seed: int = 1, torque_gains: bool = True,
                      cutoff_candidates=None,
-                     torque_calibration_std: float = 0.01) -> IdentifyRun:
+                     torque_calibration_std: float = 0.01,
+                     reversal_guard_s: float = REVERSAL_GUARD_S) -> IdentifyRun:
     """Identify a log with one or more methods and validate the fits (module docstring).
 
     Args:
@@ -368,9 +373,12 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
         FileNotFoundError: no such log. ident.logs.LogFormatError: malformed log.
         ValueError: bad options (named), too few cycles for the hold-out, no samples left
             after ``min_screw_speed``.
+        reversal_guard_s: [s] with ``min_screw_speed``, also leave out the samples this close
+            to a slower one (:func:`ident.cutoff.moving_mask`; default
+            :data:`REVERSAL_GUARD_S`).
     """
     import ident
-    from ident.cutoff import screw_speed_min
+    from ident.cutoff import moving_mask
     from ident.fit import METHODS, Prior, identify
     from ident.logs import RunLog, read_log
     from ident.params_io import params_from_json_dict
@@ -402,6 +410,9 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
     if not (math.isfinite(min_screw_speed) and min_screw_speed >= 0):
         raise ValueError(f"min_screw_speed: expected a finite value >= 0 rad/s, got "
                          f"{min_screw_speed}")
+    if not (math.isfinite(reversal_guard_s) and reversal_guard_s >= 0):
+        raise ValueError(f"reversal_guard_s: expected a finite value >= 0 s, got "
+                         f"{reversal_guard_s}")
     spec = model_spec(model)
     prior = None if prior_rel_std is None else Prior(rel_std=float(prior_rel_std))
     nominal_src = "ident.default_params()" if nominal is None else "custom"
@@ -419,6 +430,7 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
                          f" s, need at least {holdout_cycles + 1} for {holdout_cycles} held-out "
                          "cycle(s) and one to fit")
     train_log = log.slice_cycles(0, n_cyc - holdout_cycles) if holdout_cycles else log
+    guard = int(round(reversal_guard_s * float(log.sample_rate)))
     timings["read"] = time.perf_counter() - t0
 
     cutoff_choice = None
@@ -433,6 +445,7 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
             train_log, nominal, CUTOFF_CANDIDATES if cutoff_candidates is None
             else cutoff_candidates, method=derivatives, spec=model_spec("default")
             if spec.nonlinear else spec, min_screw_speed=min_screw_speed, fold_s=fold_s,
+            reversal_guard=guard,
             progress=lambda label: say(f"cross-validating the derivative cutoff: {label}"))
         cutoff_hz = cutoff_choice.cutoff_hz
         notes.append(f"derivative cutoff {cutoff_hz:g} Hz chosen by cross-validation "
@@ -451,12 +464,14 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
     data, _ = prep(train_log)
     held = prep(log.slice_cycles(n_cyc - holdout_cycles, n_cyc)) if holdout_cycles else None
     if min_screw_speed > 0:
-        keep = screw_speed_min(nominal, data) > min_screw_speed
+        keep = moving_mask(nominal, data, min_screw_speed, guard)
         if keep.sum() < 100:
-            raise ValueError(f"min_screw_speed = {min_screw_speed} rad/s leaves {keep.sum()} of "
+            raise ValueError(f"min_screw_speed = {min_screw_speed} rad/s with a reversal guard "
+                             f"of {reversal_guard_s:g} s leaves {keep.sum()} of "
                              f"{data.n_samples} samples; need at least 100")
         notes.append(f"fit on {int(keep.sum())} of {data.n_samples} samples: those with every "
-                     f"screw faster than {min_screw_speed:g} rad/s (velocity reversals excluded)")
+                     f"screw faster than {min_screw_speed:g} rad/s and none slower within "
+                     f"{1e3 * reversal_guard_s:g} ms (velocity reversals excluded)")
         data = data.select(keep)
     timings["derivatives"] = time.perf_counter() - t0
     gains = None
@@ -473,24 +488,26 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
         notes.append("measured torques rescaled by the relative gains "
                      + ", ".join(f"{v:.5f} +- {e:.5f}" for v, e in zip(gains.scale, gains.std,
                                                                       strict=True))
-                     + " (mean kept at 1; the fit's intervals are conditional on them)")
+                     + " (mean kept at 1; their uncertainty is added to the linear fits' "
+                     "covariance)")
         timings["torque_gains"] = time.perf_counter() - t0
     dhash = f"{log.content_hash()}:cycles[0:{n_cyc - holdout_cycles})"
 
     cal_std = torque_calibration_std / math.sqrt(3.0) if gains is not None else 0.0
-    direction = None
-    if cal_std > 0 and not spec.nonlinear:
-        from ident.torque_gain import add_calibration_uncertainty, calibration_direction
+    directions = None
+    if gains is not None and not spec.nonlinear:
+        from ident.torque_gain import add_calibration_uncertainty, calibration_directions
 
-        direction = calibration_direction(data, spec, nominal)  # one for every method
+        directions = calibration_directions(data, spec, nominal)  # one for every method
     fits = {}
     for m in methods:
         t0 = time.perf_counter()
         say(f"fit {m}")
         fits[m] = identify(data, m, spec=spec, nominal=nominal, prior=prior,
                            dataset_hash=f"sha256:{dhash}")
-        if direction is not None:
-            fits[m] = add_calibration_uncertainty(fits[m], data, cal_std, nominal, direction)
+        if directions is not None:
+            fits[m] = add_calibration_uncertainty(fits[m], data, cal_std, nominal, directions,
+                                                  gains)
         timings[f"fit_{m}"] = time.perf_counter() - t0
     if cal_std > 0 and not spec.nonlinear:
         notes.append(f"intervals include the common torque-calibration uncertainty "
@@ -508,7 +525,7 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
         say("cutoff sensitivity")
         sensitivity = _cutoff_sensitivity(
             fits[methods[0]], cutoff_choice, cutoff_hz, train_log, nominal, derivatives, spec,
-            prior, min_screw_speed, gains is not None)
+            prior, min_screw_speed, gains is not None, guard)
         big = [n for n, r in zip(fits[methods[0]].names, sensitivity["max_shift_over_std"],
                                  strict=True) if r > 1]
         if big:
@@ -585,6 +602,7 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
             "truth_scale": None if gains_truth is None else gains_truth.tolist()},
         "torque_calibration_std": float(torque_calibration_std),
         "prior_rel_std": prior_rel_std, "min_screw_speed_rad_s": float(min_screw_speed),
+        "reversal_guard_s": float(reversal_guard_s),
         "reversal_speed_rad_s": float(reversal_speed), "n_fit_samples": data.n_samples,
         "nominal": nominal_src,
     }

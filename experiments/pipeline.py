@@ -104,6 +104,7 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
             cutoff_hz=cfg.identify.cutoff_hz, holdout_cycles=cfg.identify.holdout_cycles,
             prior_rel_std=cfg.identify.prior_rel_std or None,
             min_screw_speed=cfg.identify.min_screw_speed,
+            reversal_guard_s=cfg.identify.reversal_guard_s,
             torque_gains=cfg.identify.torque_gains,
             torque_calibration_std=cfg.identify.torque_calibration_std)
         status = write_identify_run(ident_run, tmp / "identify")

@@ -51,8 +51,11 @@ _COLS = ["name", "unit", "truth", "bias_pct", "spread_pct", "spread_corrected_pc
          "std_noise_pct", "efficiency", "coverage_stated", "coverage_noise_only"]
 
 
-def run_seed(seed: int, cycles: int) -> dict:
-    """Simulate, log and identify one seed; the per-parameter records and the gains."""
+def run_seed(seed: int, cycles: int, **identify_options) -> dict:
+    """Simulate, log and identify one seed; the per-parameter records and the gains.
+
+    ``identify_options`` go to both ``identify_dataset`` calls (default: none, the
+    ``hipsim identify`` defaults)."""
     import jax
 
     import ident
@@ -70,9 +73,11 @@ def run_seed(seed: int, cycles: int) -> dict:
                                   chunk_steps=n_steps_of(profile, 1)))
     log = to_runlog(sim, profile, seed=seed, plant_cfg=plant, sensor_cfg=sensors,
                     controller_name=ctl.name, skip_cycles=1)
-    stated = identify_dataset(log, methods=("wls",), validation_profile=None)
+    stated = identify_dataset(log, methods=("wls",), validation_profile=None,
+                              **identify_options)
     noise = identify_dataset(log, methods=("wls",), validation_profile=None,
-                             cutoff_hz=stated.config["cutoff_hz"], torque_calibration_std=0.0)
+                             **{**identify_options, "cutoff_hz": stated.config["cutoff_hz"],
+                                "torque_calibration_std": 0.0})
     g = np.asarray(run_sensor_errors(sensors, key).torque_gain)
     k = 1.0 / np.mean(1.0 / (1.0 + g))
     rows = []

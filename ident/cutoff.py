@@ -42,7 +42,8 @@ from ident.kinematics import kinematics
 from ident.params import Params
 from ident.regressor import IdentSpec, predict_torque_chunked
 
-__all__ = ["CUTOFF_CANDIDATES", "CutoffChoice", "select_cutoff", "screw_speed_min"]
+__all__ = ["CUTOFF_CANDIDATES", "CutoffChoice", "select_cutoff", "screw_speed_min",
+           "moving_mask"]
 
 CUTOFF_CANDIDATES = (30.0, 50.0, 70.0, 100.0, 150.0, 200.0, 300.0)
 """[Hz] cutoffs tried by default (roughly geometric, 1.5x apart; at a 1 kHz log rate the
@@ -93,6 +94,35 @@ def screw_speed_min(params: Params, data: IdentData) -> np.ndarray:
     return map_chunks(lambda q, qd: _screw_speed_min(params, q, qd), data.q, data.qd)
 
 
+def moving_mask(params: Params, data: IdentData, min_screw_speed: float,
+                guard: int = 0) -> np.ndarray:
+    """(N,) bool: the samples to fit, away from the velocity reversals.
+
+    A sample is kept where every screw turns faster than ``min_screw_speed`` [rad/s] and no
+    sample within ``guard`` samples either side is slower. The guard is for the derivative
+    filter: a reversal's friction step puts a step into the acceleration, which a zero-phase
+    low-pass smears over a few of its time constants on both sides, so the samples next to an
+    excluded stretch carry acceleration errors that the speed test alone does not see
+    (``docs/identification.md``, "Reversal guard"). ``data`` must be contiguous in time
+    (select afterwards). ``min_screw_speed`` 0 keeps every sample.
+    """
+    if not (math.isfinite(min_screw_speed) and min_screw_speed >= 0):
+        raise ValueError(f"min_screw_speed: expected a finite value >= 0 rad/s, got "
+                         f"{min_screw_speed}")
+    if not (isinstance(guard, (int, np.integer)) and guard >= 0):
+        raise ValueError(f"guard: expected an integer >= 0 samples, got {guard!r}")
+    n = data.n_samples
+    if min_screw_speed == 0:
+        return np.ones(n, dtype=bool)
+    slow = (screw_speed_min(params, data) <= min_screw_speed).astype(np.int64)
+    if guard == 0:
+        return slow == 0
+    c = np.concatenate([[0], np.cumsum(slow)])
+    i = np.arange(n)
+    lo, hi = np.maximum(i - guard, 0), np.minimum(i + guard + 1, n)
+    return (c[hi] - c[lo]) == 0
+
+
 @jax.jit
 def _screw_speed_min(params, q, qd):
     thd = 2 * jnp.pi * kinematics(params, q, qd, jnp.zeros_like(q)).Ld / params.screw_lead
@@ -102,7 +132,7 @@ def _screw_speed_min(params, q, qd):
 def select_cutoff(log, nominal: Params, candidates=CUTOFF_CANDIDATES, *,
                   method: str = "butter", spec: IdentSpec | None = None,
                   min_screw_speed: float = 0.0, fold_s: float | None = None,
-                  progress=None) -> CutoffChoice:
+                  reversal_guard: int = 0, progress=None) -> CutoffChoice:
     """The derivative cutoff with the smallest two-fold cross-validated torque error.
 
     Args:
@@ -115,6 +145,8 @@ def select_cutoff(log, nominal: Params, candidates=CUTOFF_CANDIDATES, *,
             entries, if any, stay at nominal (the scoring fit is OLS).
         min_screw_speed: [rad/s] score and fit only samples where every screw turns faster
             (as the identification will).
+        reversal_guard: [samples] also leave out this many samples either side of a slower
+            one (:func:`moving_mask`).
         fold_s: [s] length of the alternating fold blocks; default the profile period
             (alternate cycles), or 1 s for a non-periodic log.
         progress: optional callable, called with a label per candidate.
@@ -151,9 +183,7 @@ def select_cutoff(log, nominal: Params, candidates=CUTOFF_CANDIDATES, *,
         d = ident_data_from_log(log, nominal, method=method, cutoff_hz=fc, trim_s=trim_s)
         n0 = (log.n_samples - d.n_samples) // 2
         fold = (np.floor((t[n0:n0 + d.n_samples] - t[0]) / fold_s).astype(int)) % 2
-        keep = np.ones(d.n_samples, dtype=bool)
-        if min_screw_speed > 0:
-            keep = screw_speed_min(nominal, d) > min_screw_speed
+        keep = moving_mask(nominal, d, min_screw_speed, reversal_guard)
         sse = np.zeros(3)
         ss_tau = 0.0
         m = 0

@@ -53,7 +53,8 @@ MAPPING_SCHEMA = "hipsim.tdms-map/1"
 """Schema identifier of a channel-mapping file."""
 
 MAPPING_KEYS = ("schema", "group", "channels", "sample_rate_hz", "profile", "time_origin",
-                "source", "seed", "notes", "extra", "torque_timing")
+                "source", "seed", "notes", "extra", "torque_timing",
+                "load_timing")
 """Allowed top-level keys of a mapping."""
 
 _SPEC_KEYS = {"channel", "group", "scale", "unit", "offset", "constant", "waveform"}
@@ -302,6 +303,7 @@ def import_tdms(tdms_path, mapping, out=None, *, overwrite: bool = False,
                      source=m.get("source", "tdms"), sample_rate_hz=fs if fs else math.nan,
                      seed=m.get("seed"), notes=m.get("notes", ""),
                      torque_timing=m.get("torque_timing", "period"),
+                     load_timing=m.get("load_timing", "instant"),
                      extra={**m.get("extra", {}), "tdms": tdms_info},
                      profile_extra={k: v for k, v in prof.items()
                                     if k not in ("name", "period_s")})

@@ -28,6 +28,7 @@ __all__ = [
     "SCHEMA",
     "SIDECAR_KEYS",
     "TORQUE_TIMINGS",
+    "LOAD_TIMINGS",
     "SOURCES",
     "UNITS",
     "UNIT_FACTORS",
@@ -66,7 +67,7 @@ SIDECAR_KEYS: dict[str, bool] = {
     "schema": True, "columns": True, "units": True, "n_samples": True,
     "sample_rate_hz": True, "profile": True, "source": True, "software": True,
     "seed": False, "true_params": False, "notes": False, "extra": False,
-    "torque_timing": False,
+    "torque_timing": False, "load_timing": False,
 }  # fmt: skip
 """Top-level sidecar keys, mapped to whether a sidecar file must contain them."""
 
@@ -75,8 +76,13 @@ TORQUE_TIMINGS = ("period", "instant")
 over [t_k, t_k + 1/rate), as a drive averaging its current over the control period reports it
 and as the simulator holds it) or ``"instant"`` (sampled at t_k)."""
 
+LOAD_TIMINGS = ("period", "instant")
+"""Allowed values of the sidecar's ``load_timing``: ``"instant"`` (the default: row k is the
+load cell sampled at t_k, a continuous force) or ``"period"`` (row k is the load applied over
+[t_k, t_k + 1/rate), as the simulator's loading system holds it, constant over the period)."""
+
 _OPTIONAL_DEFAULTS = {"seed": None, "true_params": None, "notes": "", "extra": {},
-                      "torque_timing": "period"}
+                      "torque_timing": "period", "load_timing": "instant"}
 
 UNIT_FACTORS: dict[str, dict[str, float]] = {
     # factor that multiplies a value in the key unit to give the canonical (SI) unit
@@ -265,6 +271,9 @@ def check_meta(meta, path, *, fill: bool = False) -> dict:
     if meta["torque_timing"] not in TORQUE_TIMINGS:
         raise bad(f"'torque_timing' must be one of {list(TORQUE_TIMINGS)}, got "
                   f"{meta['torque_timing']!r}")
+    if meta["load_timing"] not in LOAD_TIMINGS:
+        raise bad(f"'load_timing' must be one of {list(LOAD_TIMINGS)}, got "
+                  f"{meta['load_timing']!r}")
     if meta["source"] not in SOURCES:
         raise bad(f"'source' must be one of {list(SOURCES)}, got {meta['source']!r}")
     sw = meta["software"]

@@ -129,7 +129,7 @@ def make_meta(profile_name: str, period_s: float | None, *, source: str,
               sample_rate_hz: float = 1000.0, seed: int | None = None,
               true_params: dict | None = None, notes: str = "",
               extra: dict | None = None, profile_extra: dict | None = None,
-              torque_timing: str = "period") -> dict:
+              torque_timing: str = "period", load_timing: str = "instant") -> dict:
     """The sidecar keys a caller chooses; RunLog fills in the derived ones.
 
     Args:
@@ -144,6 +144,8 @@ def make_meta(profile_name: str, period_s: float | None, *, source: str,
         profile_extra: more keys of the ``profile`` object (e.g. ``{"load_scale": 1.0}``).
         torque_timing: ``"period"`` (row k = mean torque over [t_k, t_k + 1/rate)) or
             ``"instant"`` (sampled at t_k); see ``ident.log_validate.TORQUE_TIMINGS``.
+        load_timing: ``"instant"`` (load cell sampled at t_k) or ``"period"`` (the load held
+            over [t_k, t_k + 1/rate)); see ``ident.log_validate.LOAD_TIMINGS``.
 
     Returns:
         A dict for ``RunLog(meta=...)``.
@@ -158,6 +160,7 @@ def make_meta(profile_name: str, period_s: float | None, *, source: str,
         "notes": notes,
         "extra": dict(extra or {}),
         "torque_timing": torque_timing,
+        "load_timing": load_timing,
     }
 
 

@@ -58,7 +58,7 @@ from ident.forward_kinematics import FK_MESSAGES, forward_kinematics, screw_angl
 from ident.ident_data import IdentData
 from ident.kinematics import kinematics
 from ident.linalg3 import det3, matmul, solve3
-from ident.log_validate import TORQUE_TIMINGS
+from ident.log_validate import LOAD_TIMINGS, TORQUE_TIMINGS
 from ident.params import Params
 
 __all__ = [
@@ -574,6 +574,16 @@ def midpoints(x):
     return out
 
 
+def _half_sample_earlier(x):
+    """Values half a sample earlier, (N,) -> (N,): row k at t_k - h/2 (:func:`midpoints`
+    shifted by one row; the first row extrapolated linearly)."""
+    x = np.asarray(x, dtype=np.float64)
+    out = np.empty_like(x)
+    out[1:] = midpoints(x)[:-1]
+    out[0] = 1.5 * x[0] - 0.5 * x[1]
+    return out
+
+
 def _log_rate(log):
     fs = float(log.sample_rate)
     dt = np.diff(np.asarray(log.t, dtype=np.float64))
@@ -614,7 +624,8 @@ def ident_data_from_log(log, params: Params, method: str = "butter",
                         counts_per_rev: float = DEFAULT_ENCODER_COUNTS,
                         meas_std: float | None = None, filter_load: bool = False,
                         filter_tau: bool = False, warm_start: str = "attitude",
-                        torque_timing: str | None = None) -> IdentData:
+                        torque_timing: str | None = None,
+                        load_timing: str | None = None) -> IdentData:
     """Identification inputs from a run log: gait q, qd, qdd, load and tau, sample-aligned.
 
     Steps: smooth theta and differentiate (``method``), align the motion with the torque
@@ -628,6 +639,16 @@ def ident_data_from_log(log, params: Params, method: str = "butter",
     ``"instant"`` everything stays at t_k. Pairing a period-mean torque with the motion at
     t_k instead is a lag of h/2 = 0.5 ms, which matters where the torque changes fast, at
     the velocity reversals (``docs/identification.md``, "Torque timing").
+
+    Load timing: the load is brought to the torque's instant too. A load cell sampled at t_k
+    (``load_timing`` ``"instant"``, the sidecar's default) is interpolated to t_k + h/2 with
+    the motion when the torque is a period mean. A load held over the period (``"period"``:
+    the simulator's loading system, constant over [t_k, t_k + h)) already is the period's
+    value and is used as it is (with an instant torque it is moved half a sample earlier).
+    Interpolating a held load by half a sample mixes in its neighbours' values: on the
+    default simulated log that is 7 N RMS (up to 40 N where the ISO load changes fastest),
+    which through the hip friction c_F * F biases the platform inertias by up to 1 % and
+    c_0 by 1.5 % (``docs/identification.md``, "Load timing").
 
     Load and torque: every filter here is zero-phase, so filtered and unfiltered signals stay
     aligned sample for sample whichever are filtered; by default neither is. The torque is the
@@ -656,6 +677,8 @@ def ident_data_from_log(log, params: Params, method: str = "butter",
         filter_load, filter_tau: apply the Butterworth filter to load / tau (see above).
         torque_timing: ``"period"`` or ``"instant"`` (above); default the log's sidecar
             ``torque_timing``.
+        load_timing: ``"instant"`` or ``"period"`` (above); default the log's sidecar
+            ``load_timing``.
         warm_start: ``"attitude"`` (FK starts from the AHRS attitude of platform 1; if
             that fails anywhere, everything is retried from home) or ``"home"`` (from zero
             gait angles).
@@ -684,13 +707,19 @@ def ident_data_from_log(log, params: Params, method: str = "butter",
     if timing not in TORQUE_TIMINGS:
         raise ValueError(f"torque_timing: expected one of {list(TORQUE_TIMINGS)}, got "
                          f"{timing!r}")
+    load_t = log.meta.get("load_timing", "instant") if load_timing is None else load_timing
+    if load_t not in LOAD_TIMINGS:
+        raise ValueError(f"load_timing: expected one of {list(LOAD_TIMINGS)}, got {load_t!r}")
     smoothed = _smooth(log.theta, fs, method, cutoff_hz, order, model, meas)
     load = np.asarray(log.load, dtype=np.float64)
     if filter_load:
         load = butter_derivatives(load, fs, cutoff_hz, order)[0][:, 0]
     if timing == "period":
         smoothed = tuple(midpoints(v) for v in smoothed)
-        load = midpoints(load)
+        if load_t == "instant":
+            load = midpoints(load)
+    elif load_t == "period":  # held over [t_k, t_k + h): its value at t_k - h/2 -> t_k
+        load = _half_sample_earlier(load)
     theta, theta_d, theta_dd = (v[keep] for v in smoothed)
     q0 = None
     if warm_start == "attitude":

@@ -66,7 +66,8 @@ from ident.regressor import (
 )
 
 __all__ = ["TorqueGains", "estimate_torque_gains", "apply_torque_gains",
-           "calibration_direction", "add_calibration_uncertainty", "GAIN_SCALE"]
+           "calibration_direction", "calibration_directions", "add_calibration_uncertainty",
+           "GAIN_SCALE"]
 
 GAIN_SCALE = 0.01
 """[1] column scale of the delta coordinates (a per-cent calibration error)."""
@@ -156,33 +157,53 @@ def apply_torque_gains(data: IdentData, gains: TorqueGains) -> IdentData:
     return data._replace(tau=np.asarray(data.tau, dtype=np.float64) * gains.scale[None, :])
 
 
-def calibration_direction(data: IdentData, spec: IdentSpec,
-                          nominal: Params | None = None) -> tuple[tuple[str, ...], np.ndarray]:
-    """(base parameter names, J): how a common torque scale 1 + c moves the estimates.
+def calibration_directions(data: IdentData, spec: IdentSpec,
+                           nominal: Params | None = None) -> tuple[tuple[str, ...], np.ndarray]:
+    """(base parameter names, D (r, 3)): how a scale 1 + c_j of torque j moves the estimates.
 
-    J = d(estimate)/dc = ``identify(2 tau) - identify(tau)`` with ``"ls"`` (exact: the
-    least-squares estimate is linear in the torque). It depends only on the data and the
-    spec, so one J serves every method fitted to the same data.
+    Column j is d(estimate)/dc_j = ``identify(tau with column j doubled) - identify(tau)``
+    with ``"ls"`` (exact: the least-squares estimate is linear in the torque). A common scale
+    of all three moves them along J = D.sum(axis=1). It depends only on the data and the
+    spec, so one D serves every method fitted to the same data.
     """
     from ident.fit import identify
 
     nominal = default_params() if nominal is None else nominal
     tau = np.asarray(data.tau, dtype=np.float64)
     one = identify(data, "ls", spec=spec, nominal=nominal)
-    two = identify(data._replace(tau=2.0 * tau), "ls", spec=spec, nominal=nominal)
-    return one.names, two.theta - one.theta
+    cols = []
+    for j in range(3):
+        t2 = tau.copy()
+        t2[:, j] *= 2.0
+        cols.append(identify(data._replace(tau=t2), "ls", spec=spec, nominal=nominal).theta
+                    - one.theta)
+    return one.names, np.stack(cols, axis=1)
+
+
+def calibration_direction(data: IdentData, spec: IdentSpec,
+                          nominal: Params | None = None) -> tuple[tuple[str, ...], np.ndarray]:
+    """(base parameter names, J): how a common torque scale 1 + c moves the estimates,
+    J = d(estimate)/dc, the sum of :func:`calibration_directions`' columns."""
+    names, D = calibration_directions(data, spec, nominal)
+    return names, D.sum(axis=1)
 
 
 def add_calibration_uncertainty(fit, data: IdentData, rel_std: float,
-                                nominal: Params | None = None, direction=None):
-    """``fit`` with a common torque-calibration uncertainty added to its covariance.
+                                nominal: Params | None = None, directions=None,
+                                gains: TorqueGains | None = None):
+    """``fit`` with the torque-calibration uncertainty added to its covariance.
 
-    The overall torque constant (the mean of the three after :func:`estimate_torque_gains`)
-    is not identifiable from torque data, so its error c moves every estimate along
-    J = d(estimate)/dc, the least-squares fit of the torque itself on the base columns
-    (:func:`calibration_direction`, exact for a linear model). For a
-    calibration error of relative std ``rel_std`` the covariance becomes
-    cov + rel_std^2 J J^T, and std, 95 % intervals and relative std follow.
+    Two parts, both linear in the torque scales (D = :func:`calibration_directions`, column j
+    the move of the estimates per relative scale of torque j):
+
+    - the common torque constant (the mean of the three after :func:`estimate_torque_gains`)
+      is not identifiable from torque data; an error c of relative std ``rel_std`` moves every
+      estimate along J = D.sum(axis=1): cov + rel_std^2 J J^T;
+    - with ``gains``, the relative scales s were themselves estimated from these data, with
+      covariance cov_s; the fit treats them as known, so their error is added too:
+      cov + (D / s) cov_s (D / s)^T. For the joint least squares in (theta, s) this is exact:
+      the theta block of its inverse information is the conditional covariance plus this
+      term (partitioned inverse), and the conditional estimate at s-hat is the joint one.
 
     Args:
         fit: :class:`ident.fit.FitResult` of ``data`` (linear spec: nonlinear entries, which no
@@ -191,8 +212,9 @@ def add_calibration_uncertainty(fit, data: IdentData, rel_std: float,
         rel_std: [1] std of the common calibration error (for three independent per-motor
             errors of std e whose relative spread was removed: e / sqrt(3)).
         nominal: the fit's nominal parameters (default ``ident.default_params()``).
-        direction: :func:`calibration_direction` of ``data`` and the fit's spec, when already
-            computed (several methods on the same data); computed here otherwise.
+        directions: :func:`calibration_directions` of ``data`` and the fit's spec, when
+            already computed (several methods on the same data); computed here otherwise.
+        gains: the :class:`TorqueGains` applied to ``data``, or None (scales taken as exact).
 
     Returns:
         A new FitResult; ``message`` says what was added.
@@ -209,17 +231,24 @@ def add_calibration_uncertainty(fit, data: IdentData, rel_std: float,
     if fit.spec.nonlinear:
         raise ValueError("add_calibration_uncertainty: the spec has nonlinear entries "
                          f"{[f for f, _ in fit.spec.nonlinear]}; only linear fits are supported")
-    names, J = (calibration_direction(data, fit.spec, nominal) if direction is None
-                else direction)
+    names, D = (calibration_directions(data, fit.spec, nominal) if directions is None
+                else directions)
     if names != fit.names:
         raise ValueError("add_calibration_uncertainty: the data's base parameters "
                          f"{names} differ from the fit's {fit.names}")
+    J = D.sum(axis=1)
     cov = fit.cov + rel_std**2 * np.outer(J, J)
+    what = [f"a common torque-calibration uncertainty of {100 * rel_std:.3g} %"] * (rel_std > 0)
+    if gains is not None:
+        Ds = D / np.asarray(gains.scale)[None, :]
+        add = Ds @ np.asarray(gains.cov) @ Ds.T
+        cov = cov + 0.5 * (add + add.T)  # symmetric to the last bit (exports check it)
+        what.append("the estimated relative torque gains' uncertainty")
+    what = " and ".join(what) or "nothing"
     std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     with np.errstate(divide="ignore"):
         rel = std / np.abs(fit.theta)
     return dataclasses.replace(
         fit, cov=cov, std=std, ci95=np.stack([fit.theta - Z95 * std, fit.theta + Z95 * std],
                                              axis=1),
-        rel_std=rel, message=fit.message + f"; covariance includes a common torque-calibration "
-        f"uncertainty of {100 * rel_std:.3g} % (ident.torque_gain)")
+        rel_std=rel, message=fit.message + f"; covariance includes {what} (ident.torque_gain)")

@@ -219,6 +219,8 @@ def test_shipped_write_reports_unexported_fit(shipped_run, tmp_path):
     ({"cutoff_hz": True}, "cutoff_hz"), ({"torque_calibration_std": -0.1},
                                          "torque_calibration_std"),
     ({"torque_calibration_std": float("nan")}, "torque_calibration_std"),
+    ({"reversal_guard_s": -0.001}, "reversal_guard_s"),
+    ({"reversal_guard_s": float("inf")}, "reversal_guard_s"),
 ])
 def test_identify_dataset_option_errors_come_first(tmp_path, kw, match):
     """Bad options are named before the log is even read (the path does not exist)."""

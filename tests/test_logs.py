@@ -454,6 +454,12 @@ def test_sidecar_unknown_key(csv_path):
     expect(csv_path, "sidecar_invalid", match="sample_rate")
 
 
+@pytest.mark.parametrize("key", ["torque_timing", "load_timing"])
+def test_sidecar_timing_value_checked(csv_path, key):
+    edit_sidecar(csv_path, lambda m: m.update({key: "held"}))
+    expect(csv_path, "sidecar_invalid", match=f"'{key}' must be one of")
+
+
 def test_sidecar_column_order(csv_path, run):
     edit_sidecar(csv_path, lambda m: m["columns"].reverse())
     expect(csv_path, "sidecar_columns")

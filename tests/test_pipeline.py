@@ -80,6 +80,8 @@ def test_existing_run_is_refused_without_force(run_dir, capsys):
     ("[identify]\ncutoff_hz = 'fast'\n", "expected a number \\[Hz\\] or \"auto\""),
     ("[identify]\ncutoff_hz = -5.0\n", "cutoff_hz"),
     ("[identify]\ntorque_calibration_std = 1.5\n", "torque_calibration_std"),
+    ("[identify]\nreversal_guard_s = -0.01\n", "reversal_guard_s"),
+    ("[identify]\nreversal_guard_s = nan\n", "reversal_guard_s"),
 ])
 def test_bad_config_fails_with_a_clear_message(tmp_path, text, match):
     """Each bad value is named (file, table, key) before anything runs."""

@@ -267,6 +267,26 @@ def test_period_torque_timing_pairs_tau_with_the_motion_half_a_sample_later(
         sg.ident_data_from_log(quantised_log, params, torque_timing="mean")
 
 
+def test_load_timing_brings_the_load_to_the_torque_instant(params, quantised_log):
+    """A load held over the period ("period", the simulator's) is the period's value: kept as
+    it is beside a period torque, moved half a sample earlier beside an instant torque; a
+    sampled load ("instant", the default) is interpolated beside a period torque only."""
+    assert quantised_log.meta["load_timing"] == "instant"
+    keep = slice(TRIM, N - TRIM)
+    load = np.asarray(quantised_log.load)
+    held = sg.ident_data_from_log(quantised_log, params, load_timing="period")
+    np.testing.assert_array_equal(held.load, load[keep])
+    sampled = sg.ident_data_from_log(quantised_log, params)  # sidecar: instant
+    np.testing.assert_array_equal(sampled.load, sg.midpoints(load)[keep])
+    inst = sg.ident_data_from_log(quantised_log, params, torque_timing="instant",
+                                  load_timing="period")
+    np.testing.assert_array_equal(inst.load, sg.midpoints(load)[TRIM - 1:N - TRIM - 1])
+    # the motion does not depend on the load's timing
+    np.testing.assert_array_equal(held.qdd, sampled.qdd)
+    with pytest.raises(ValueError, match="load_timing"):
+        sg.ident_data_from_log(quantised_log, params, load_timing="mean")
+
+
 def test_midpoints_is_fourth_order():
     """Cubic midpoint interpolation: error 3/128 h^4 |x^(4)| (3 Hz sine at 1 kHz: 3e-9)."""
     t = np.arange(1000) / FS

@@ -13,7 +13,7 @@ import pytest
 from test_identify import NOMINAL, SIGMA, SPEC13, make_data, truth
 
 import ident
-from ident.cutoff import select_cutoff
+from ident.cutoff import moving_mask, screw_speed_min, select_cutoff
 from ident.fit import identify
 from ident.identifiability import (
     _r_update,
@@ -143,6 +143,22 @@ def test_identify_of_a_new_sample_count_compiles_nothing(clean):
     assert [f._cache_size() for f in jitted] == sizes
 
 
+def test_moving_mask_guard_is_a_dilation_of_the_slow_samples(clean):
+    slow = screw_speed_min(NOMINAL, clean) <= 10.0
+    assert 0 < slow.sum() < slow.size
+    np.testing.assert_array_equal(moving_mask(NOMINAL, clean, 10.0), ~slow)
+    g = 7
+    idx = np.nonzero(slow)[0]
+    # brute force: kept iff no slow sample within g either side
+    near = np.array([np.any(np.abs(idx - i) <= g) for i in range(slow.size)])
+    np.testing.assert_array_equal(moving_mask(NOMINAL, clean, 10.0, g), ~near)
+    assert moving_mask(NOMINAL, clean, 0.0, g).all()
+    with pytest.raises(ValueError, match="guard"):
+        moving_mask(NOMINAL, clean, 10.0, -1)
+    with pytest.raises(ValueError, match="min_screw_speed"):
+        moving_mask(NOMINAL, clean, float("nan"))
+
+
 @pytest.fixture(scope="module")
 def shipped():
     return read_log(SHIPPED)
@@ -196,3 +212,43 @@ def test_calibration_uncertainty_is_the_common_scale_direction(clean):
     np.testing.assert_allclose(out.ci95[:, 1] - out.ci95[:, 0], 2 * 1.959963984540054 * out.std)
     with pytest.raises(ValueError, match="rel_std"):
         add_calibration_uncertainty(fit, clean, -0.01, NOMINAL)
+
+
+def test_estimated_gain_uncertainty_is_propagated_through_each_motors_direction(clean):
+    """With the estimated relative gains, cov grows by (D/s) cov_s (D/s)^T, column j of D the
+    move of the estimate per relative scale of torque j (checked by scaling torque j alone),
+    on top of the common term; the partitioned-inverse identity of the joint fit, checked on
+    a small linear problem: theta block of the joint inverse = conditional + D cov_z D^T."""
+    from ident.torque_gain import add_calibration_uncertainty, calibration_directions
+
+    rng = np.random.default_rng(5)
+    noisy = clean._replace(tau=clean.tau * (1 + G) + SIGMA * rng.standard_normal(
+        clean.tau.shape))
+    gains = estimate_torque_gains(noisy, SPEC13, NOMINAL)
+    data = apply_torque_gains(noisy, gains)
+    fit = identify(data, "ls", spec=SPEC13, nominal=NOMINAL)
+    names, D = calibration_directions(data, SPEC13, NOMINAL)
+    assert names == fit.names
+    eps = 1e-3
+    for j in range(3):
+        t2 = np.array(data.tau)
+        t2[:, j] *= 1 + eps
+        moved = identify(data._replace(tau=t2), "ls", spec=SPEC13, nominal=NOMINAL).theta
+        np.testing.assert_allclose((moved - fit.theta) / eps, D[:, j], rtol=1e-7,
+                                   atol=1e-9 * np.abs(D).max())
+    out = add_calibration_uncertainty(fit, data, 0.004, NOMINAL, (names, D), gains)
+    Ds = D / gains.scale
+    J = D.sum(axis=1)
+    np.testing.assert_allclose(out.cov - fit.cov, 0.004**2 * np.outer(J, J)
+                               + Ds @ gains.cov @ Ds.T, rtol=1e-10, atol=1e-30)
+    assert "relative torque gains" in out.message
+    only = add_calibration_uncertainty(fit, data, 0.0, NOMINAL, (names, D), gains)
+    assert "torque-calibration" not in only.message
+    assert np.all(only.std > fit.std)
+    # the identity behind it (unweighted linear LS, columns A for theta and B for z)
+    A, B = rng.standard_normal((200, 4)), rng.standard_normal((200, 2))
+    info = np.block([[A.T @ A, A.T @ B], [B.T @ A, B.T @ B]])
+    joint = np.linalg.inv(info)
+    cond = np.linalg.inv(A.T @ A)
+    Dz = -cond @ A.T @ B  # d theta-hat / dz at fixed z
+    np.testing.assert_allclose(joint[:4, :4], cond + Dz @ joint[4:, 4:] @ Dz.T, rtol=1e-10)
