@@ -60,13 +60,13 @@ __all__ = [
 
 SCHEMA = "hipsim.identify/1"
 MODELS = ("default", "stribeck")
+"""Fitted model structures: ``default`` (MODEL.md: inertia, eq. 16, screw Coulomb + viscous)
+and ``stribeck`` (the same plus the screw Stribeck excess at the nominal Stribeck velocity)."""
 REVERSAL_GUARD_S = 0.0
 """[s] default reversal guard of the fit (:func:`ident.cutoff.moving_mask`): none. On the
 simulated rig with ideal sensors a 10-20 ms guard removes the last 0.1-0.2 % of derivative
 bias next to the reversals, but with the default sensor noise the samples it drops cost more
 precision than the bias it removes (``docs/identification.md``, "Reversal guard")."""
-"""Fitted model structures: ``default`` (MODEL.md: inertia, eq. 16, screw Coulomb + viscous)
-and ``stribeck`` (the same plus the screw Stribeck excess at the nominal Stribeck velocity)."""
 
 
 def model_spec(model: str = "default"):
@@ -363,8 +363,11 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
         torque_calibration_std: [1] per-motor std of the torque-constant calibration (1 %
             by default: a calibrated drive). With ``torque_gains`` only the common error,
             this / sqrt(3), remains, and it is added to every linear fit's covariance
-            (:func:`ident.torque_gain.add_calibration_uncertainty`); 0: intervals from the
-            noise alone.
+            (:func:`ident.torque_gain.add_calibration_uncertainty`, which also adds the
+            estimated relative gains' uncertainty); 0: no common part.
+        reversal_guard_s: [s] with ``min_screw_speed``, also leave out the samples this close
+            to a slower one (:func:`ident.cutoff.moving_mask`; default
+            :data:`REVERSAL_GUARD_S`).
 
     Returns:
         :class:`IdentifyRun`.
@@ -373,9 +376,6 @@ def identify_dataset(log, methods=("wls",), derivatives: str = "butter",
         FileNotFoundError: no such log. ident.logs.LogFormatError: malformed log.
         ValueError: bad options (named), too few cycles for the hold-out, no samples left
             after ``min_screw_speed``.
-        reversal_guard_s: [s] with ``min_screw_speed``, also leave out the samples this close
-            to a slower one (:func:`ident.cutoff.moving_mask`; default
-            :data:`REVERSAL_GUARD_S`).
     """
     import ident
     from ident.cutoff import moving_mask

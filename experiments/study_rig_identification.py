@@ -20,8 +20,9 @@ structure):
 - ``spread_corrected``: the same spread after dividing each estimate by the seed's true common
   torque factor k_s = 1 / mean(1 / (1 + g_s)), the part of the calibration that no torque data
   can reveal; ``std_noise``: the mean of the fits' noise-only standard deviations (their
-  Gauss-Newton std without calibration uncertainty, the Cramer-Rao bound of the linear model
-  for white noise), and ``efficiency`` = spread_corrected / std_noise;
+  Gauss-Newton std plus the estimated relative gains' uncertainty, without the assumed common
+  calibration uncertainty: the Cramer-Rao bound of the joint linear problem in parameters and
+  gains for white noise), and ``efficiency`` = spread_corrected / std_noise;
 - coverage of the 95 % intervals as ``hipsim identify`` states them (noise plus the assumed
   1 % / sqrt(3) common calibration uncertainty) and from the noise alone;
 - the relative torque gains: error of the estimate against the seed's truth over its std.

@@ -11,11 +11,27 @@ from __future__ import annotations
 import jax
 import numpy as np
 
-__all__ = ["CHUNK", "map_chunks"]
+__all__ = ["CHUNK", "map_chunks", "padded_chunks"]
 
 CHUNK = 4096
 """Rows per call (a 4096-sample chunk of the kinematics or the regressor takes a few ms, so
 the per-call dispatch, ~0.1 ms, stays small)."""
+
+
+def padded_chunks(arrays, chunk: int = CHUNK):
+    """Yield ``(s0, m, parts)`` over rows ``s0 .. s0 + m`` of the (N, ...) ``arrays``.
+
+    Every ``parts`` has exactly ``chunk`` rows: the last chunk is padded on the host by
+    repeating its final row (no device op of a new shape); the caller keeps the first ``m``
+    rows of each result (or weights the padded ones by zero).
+    """
+    n = int(arrays[0].shape[0])
+    for s0 in range(0, n, chunk):
+        parts = [a[s0:s0 + chunk] for a in arrays]
+        m = int(parts[0].shape[0])
+        if m < chunk:
+            parts = [np.concatenate([a, np.repeat(a[-1:], chunk - m, axis=0)]) for a in parts]
+        yield s0, m, parts
 
 
 def map_chunks(fn, *arrays, chunk: int = CHUNK):
@@ -39,11 +55,7 @@ def map_chunks(fn, *arrays, chunk: int = CHUNK):
     if n == 0:
         raise ValueError("map_chunks: no samples")
     outs, treedef = None, None
-    for s0 in range(0, n, chunk):
-        part = [a[s0:s0 + chunk] for a in arrays]
-        m = int(part[0].shape[0])
-        if m < chunk:  # host-side padding: no device op of a new shape
-            part = [np.concatenate([a, np.repeat(a[-1:], chunk - m, axis=0)]) for a in part]
+    for s0, m, part in padded_chunks(arrays, chunk):
         leaves, treedef = jax.tree_util.tree_flatten(jax.device_get(fn(*part)))
         if outs is None:
             outs = [np.empty((n,) + v.shape[1:], dtype=v.dtype) for v in leaves]

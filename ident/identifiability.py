@@ -40,6 +40,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ident.chunks import padded_chunks
 from ident.params import Params
 from ident.regressor import (
     REGRESSOR_CHUNK,
@@ -290,13 +291,8 @@ def regressor_r_chunked(params: Params, spec, q, qd, qdd, load, tau, scales,
     R = jnp.zeros((3, p + 1, p + 1))
     Y = np.empty((n, 3, p)) if keep_regressor else None
     tau0 = np.empty((n, 3))
-    for s0 in range(0, n, chunk):
-        part = [a[s0:s0 + chunk] for a in arrays]
-        m = int(part[0].shape[0])
-        valid = np.ones(chunk)
-        if m < chunk:  # pad by repeating the last sample; the padded rows get weight 0
-            part = [np.concatenate([a, np.repeat(a[-1:], chunk - m, axis=0)]) for a in part]
-            valid[m:] = 0.0
+    for s0, m, part in padded_chunks(arrays, chunk):
+        valid = (np.arange(chunk) < m).astype(np.float64)  # padded rows get weight 0
         Yc, t0c, R = _regressor_r_update(params, spec, R, *part, valid, scales)
         tau0[s0:s0 + m] = np.asarray(t0c)[:m]
         if keep_regressor:

@@ -238,7 +238,9 @@ def add_calibration_uncertainty(fit, data: IdentData, rel_std: float,
                          f"{names} differ from the fit's {fit.names}")
     J = D.sum(axis=1)
     cov = fit.cov + rel_std**2 * np.outer(J, J)
-    what = [f"a common torque-calibration uncertainty of {100 * rel_std:.3g} %"] * (rel_std > 0)
+    what = []
+    if rel_std > 0:
+        what.append(f"a common torque-calibration uncertainty of {100 * rel_std:.3g} %")
     if gains is not None:
         Ds = D / np.asarray(gains.scale)[None, :]
         add = Ds @ np.asarray(gains.cov) @ Ds.T

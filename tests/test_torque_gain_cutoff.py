@@ -22,9 +22,9 @@ from ident.identifiability import (
     screw_r_factors,
     screw_r_factors_chunked,
 )
-from ident.regressor import _torque_jit
 from ident.logs import read_log
 from ident.regressor import (
+    _torque_jit,
     coordinate_scales,
     default_spec,
     predict_torque,
