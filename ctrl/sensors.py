@@ -40,6 +40,7 @@ __all__ = [
     "SensorNoise",
     "sensors_init",
     "draw_sensor_noise",
+    "N_SENSOR_DRAWS",
     "measure_state",
     "measure_torque",
     "quantise",
@@ -149,7 +150,8 @@ class SensorNoise(NamedTuple):
 
     Drawn apart from their use (:func:`draw_sensor_noise`) so that a closed-loop run can draw
     a whole chunk of samples at once, vectorised, outside its sequential loop: the same bits
-    as drawing them sample by sample, at a fraction of the cost.
+    as drawing them sample by sample, at a fraction of the cost. The fields are consecutive
+    slices of one vector of :data:`N_SENSOR_DRAWS` normals (:meth:`from_normals`).
 
     Attributes:
         att: (2, 3) AHRS white noise of platform 1 and 2 (FE, AA, IER).
@@ -164,15 +166,25 @@ class SensorNoise(NamedTuple):
     torque: jax.Array
 
 
-def draw_sensor_noise(key_state, key_torque) -> SensorNoise:
-    """The :class:`SensorNoise` of one sample from its state-sensor and torque keys."""
-    k_att, k_load, k_walk = jax.random.split(key_state, 3)
-    return SensorNoise(
-        att=jax.random.normal(k_att, (2, 3)),
-        load=jax.random.normal(k_load),
-        walk=jax.random.normal(k_walk, (2, 3)),
-        torque=jax.random.normal(key_torque, (3,)),
-    )
+    @classmethod
+    def from_normals(cls, z) -> SensorNoise:
+        """Unpack (N_SENSOR_DRAWS,) normals: att z[0:6], load z[6], walk z[7:13], torque
+        z[13:16]."""
+        return cls(att=z[0:6].reshape(2, 3), load=z[6], walk=z[7:13].reshape(2, 3),
+                   torque=z[13:16])
+
+
+N_SENSOR_DRAWS = 16
+"""Standard normals per control sample that the sensors read (:class:`SensorNoise`)."""
+
+
+def draw_sensor_noise(key) -> SensorNoise:
+    """The :class:`SensorNoise` of one sample: one vector draw of ``N_SENSOR_DRAWS`` normals.
+
+    One threefry call for all of them: a key split per field cost 2.5x as much, more than
+    the plant's own arithmetic in a batch of runs (``benchmarks/bench_sim.py``).
+    """
+    return SensorNoise.from_normals(jax.random.normal(key, (N_SENSOR_DRAWS,)))
 
 
 def measure_state(cfg: SensorConfig, state: SensorState, noise: SensorNoise, theta, q, load,

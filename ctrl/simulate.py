@@ -35,10 +35,10 @@ from jax import lax
 from ctrl.parallel import batch_map
 from ctrl.plant import PlantConfig, PlantState, plant_init, plant_readout, plant_step, screw_angles
 from ctrl.sensors import (
+    N_SENSOR_DRAWS,
     SensorConfig,
     SensorNoise,
     SensorState,
-    draw_sensor_noise,
     measure_state,
     measure_torque,
     sensors_init,
@@ -100,9 +100,10 @@ def _reference(profile: Profile, t) -> Reference:
 
 
 def _draws(key, k) -> tuple[SensorNoise, jax.Array]:
-    """Sample k's sensor draws and its hydraulic draw (), all from ``fold_in(key, k)``."""
-    k_s, k_t, k_h = jax.random.split(jax.random.fold_in(key, k), 3)  # sensors, torque, load
-    return draw_sensor_noise(k_s, k_t), jax.random.normal(k_h)
+    """Sample k's sensor draws and its hydraulic draw (), one vector of normals drawn with
+    ``fold_in(key, k)``: the sensors' N_SENSOR_DRAWS first, the loading system's last."""
+    z = jax.random.normal(jax.random.fold_in(key, k), (N_SENSOR_DRAWS + 1,))
+    return SensorNoise.from_normals(z[:N_SENSOR_DRAWS]), z[N_SENSOR_DRAWS]
 
 
 def _split_run_key(key):

@@ -93,6 +93,39 @@ def test_ideal_run_tracks_reference_and_load_lag_is_exact(ideal_run):
     np.testing.assert_allclose(r.load[1:], pred, rtol=1e-13)  # one multiply-add, rounding only
 
 
+@pytest.mark.parametrize("law", ["smooth", "stribeck", "lugre"])
+def test_plant_accel_one_run_and_batched_agree_with_forward_dynamics(iso, law):
+    """One run reads A(q) off the torque at four accelerations, a vmapped batch uses
+    forward mode (ctrl.plant._accel); both must give ident.dynamics' forward dynamics of the
+    plant's Params. Tolerance 1e-11 relative to |qdd|max: the probe difference loses a few
+    bits to rounding (S A is as large as b), the solve adds the condition number of A
+    (~1e2 on the ISO cycle)."""
+    from ctrl.plant import _model_params, plant_accel
+    from ident.dynamics import forward_dynamics_core
+
+    cfg = default_plant_config(friction_law=law)
+    t = jnp.linspace(0.0, iso.period, 40, endpoint=False)
+    q, qd, _, load = jax.vmap(iso)(t)
+    tau = 0.5 * jnp.sin(7.0 * t)[:, None] * jnp.array([1.0, -0.8, 0.6])
+    z = jnp.zeros_like(q) if law != "lugre" else 1e-3 * jnp.cos(t)[:, None] * jnp.ones(3)
+    one = jax.jit(lambda *a: plant_accel(cfg, *a)[0])
+    single = np.stack([np.asarray(one(q[i], qd[i], z[i], tau[i], load[i])) for i in range(40)])
+    batched = np.asarray(jax.jit(jax.vmap(lambda *a: plant_accel(cfg, *a)[0]))(
+        q, qd, z, tau, load))
+    pm = _model_params(cfg)
+    tau_eff = tau
+    if law == "lugre":
+        _, thd = screw_angles(cfg.params, q, qd)
+        from ctrl.plant import _lugre_params
+        tau_eff = tau - fr.lugre_force(z, thd, _lugre_params(cfg.params, cfg))
+    want = np.asarray(forward_dynamics_core(pm, q, qd, tau_eff, load))
+    scale = np.abs(want).max()
+    np.testing.assert_allclose(single, want, rtol=0, atol=1e-11 * scale)
+    np.testing.assert_allclose(batched, want, rtol=0, atol=1e-11 * scale)
+    # two code paths ran (the same bits for all 120 values would mean one ran twice)
+    assert not np.array_equal(single, batched)
+
+
 def test_rk4_error_shrinks_at_fourth_order(iso):
     cfg = default_plant_config(friction_law="smooth", delay=0)
     f = jax.jit(lambda q, qd, tau, load, dt, n: plant_integrate(
@@ -193,6 +226,29 @@ def test_sensor_statistics(default_run):
     # AHRS: first differences remove the slow bias; white noise doubles in variance
     d = np.diff(r.meas.attitude - r.q[:, None, :], axis=0)
     assert abs(d.std() / (np.sqrt(2) * float(s.ahrs_noise)) - 1) < 0.1
+
+
+def test_per_sample_draws_are_independent_unit_normals():
+    """The 17 normals of a sample (16 for the sensors, 1 for the loading system) come from
+    one vector draw: across 20000 samples each has unit variance (relative std error
+    1/sqrt(2N) = 0.5 %: 3 % is 6 sigma) and no two fields correlate, nor a field with
+    the next sample's (sample correlation ~ N(0, 1/N): 5/sqrt(N) is a 5-sigma bound)."""
+    from ctrl.sensors import N_SENSOR_DRAWS, SensorNoise
+    from ctrl.simulate import _draws
+
+    n = 20000
+    noise, xi = jax.vmap(lambda k: _draws(jax.random.PRNGKey(7), k))(jnp.arange(n))
+    z = np.concatenate([np.asarray(x).reshape(n, -1) for x in noise] + [np.asarray(xi)[:, None]],
+                       axis=1)
+    assert z.shape == (n, N_SENSOR_DRAWS + 1)
+    np.testing.assert_allclose(z.std(axis=0), 1.0, atol=0.03)
+    c = np.corrcoef(np.concatenate([z[1:], z[:-1]], axis=1), rowvar=False)
+    assert np.abs(c - np.eye(c.shape[0]))[~np.eye(c.shape[0], dtype=bool)].max() < 5 / np.sqrt(n)
+    # the unpacking is a partition of the vector, field by field
+    v = jnp.arange(float(N_SENSOR_DRAWS))
+    s = SensorNoise.from_normals(v)
+    flat = np.concatenate([np.asarray(x).ravel() for x in s])
+    np.testing.assert_array_equal(np.sort(flat), np.asarray(v))
 
 
 def test_different_seed_different_noise(default_run, default_run_seed1):
