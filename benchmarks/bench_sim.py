@@ -9,7 +9,9 @@ time) of
   :func:`ctrl.simulate.simulate_batch`, which splits the batch across the CPU cores shown as
   devices (:mod:`ctrl.parallel`; this script shows one device per core, ``--devices``);
 - one evaluation of the plant's forward dynamics (a calm period costs 4 x coarse_substeps
-  such evaluations, a period near a reversal 4 x substeps).
+  such evaluations, a period near a reversal 4 x substeps), by the two methods of
+  :func:`ctrl.plant.plant_accel` (the torque at four accelerations, used by one run; forward
+  mode, used under vmap), in one run and per lane of a 50-lane batch.
 
 Every timed result is checked against the others first (same runs, same arithmetic).
 Run:
@@ -52,7 +54,7 @@ def main(argv=None):
     import numpy as np
 
     import ident
-    from ctrl.plant import plant_accel, plant_substeps
+    from ctrl.plant import plant_substeps
     from ctrl.sensors import SensorConfig
     from ctrl.simulate import n_steps_of, simulate, simulate_batch
     from ctrl.true_rig import default_collector, default_plant_config
@@ -117,18 +119,43 @@ def main(argv=None):
     print(f"batch of {args.batch}, split over {len(jax.devices())} devices: {agg_s:7.1f}x "
           f"real time aggregate (compile {c_s:.1f} s), {t_v / t_s:.2f}x the vmap")
 
-    qd = jnp.array([1.0, 0.3, 0.2])
-    tau = jnp.array([0.3, 0.3, 0.3])
-    n = 2000
+    # one evaluation of the plant's accelerations, inside a scan over the ISO states (as in
+    # the simulation: varying inputs, one small program per step), by the two methods of
+    # ctrl.plant: the torque at four accelerations (what one run uses) and forward mode
+    # (what a vmapped batch uses), unbatched and over 50 lanes
+    from ctrl.plant import _accel_forward, _accel_probes, _model_params
 
-    @jax.jit
-    def loop(q):
-        return jax.lax.fori_loop(
-            0, n, lambda i, q: q + 1e-9 * plant_accel(cfg, q, qd, qd, tau, 1000.0)[0], q)
+    pm = _model_params(cfg)
+    n = 1000
+    st = jax.vmap(prof)(jnp.arange(n) / 1000.0)
+    lanes = 1e-3 * jax.random.normal(jax.random.PRNGKey(2), (50, 3))
 
-    q0 = jnp.array([0.1, 0.05, -0.05])
-    _, t_acc, _ = timed(lambda: loop(q0))
-    print(f"plant_accel: {t_acc / n * 1e6:.2f} us per evaluation (one run)")
+    def scan_of(accel, batched):
+        @jax.jit
+        def run():
+            def body(s, x):
+                q, qd, qdd, load = x
+                if batched:
+                    a = jax.vmap(lambda dq, ss: accel(pm, q + dq + ss, qd, qdd, load))(lanes, s)
+                else:
+                    a = accel(pm, q + s, qd, qdd, load)
+                return s + 1e-12 * a, a
+            return jax.lax.scan(body, jnp.zeros((50, 3) if batched else 3), st)[1]
+        return run
+
+    per = {}
+    for batched in (False, True):
+        outs = {}
+        for name, accel in (("probes", _accel_probes), ("forward", _accel_forward)):
+            outs[name], t, _ = timed(scan_of(accel, batched))
+            per[name, batched] = t / n / (50 if batched else 1) * 1e6
+        d = float(np.abs(np.asarray(outs["probes"]) - np.asarray(outs["forward"])).max())
+        what = "per lane, 50 lanes" if batched else "one run"
+        print(f"plant accelerations, {what}: four-acceleration probes "
+              f"{per['probes', batched]:.3f} us, forward mode (baseline) "
+              f"{per['forward', batched]:.3f} us per evaluation, ratio "
+              f"{per['forward', batched] / per['probes', batched]:.2f}x; max |qdd difference| "
+              f"{d:.2g} rad/s^2")
     print(f"target 500x real time: single run {sim_s / t_run / 500:.3f} of it, the split "
           f"batch (aggregate) {agg_s / 500:.3f}")
 

@@ -38,8 +38,8 @@ the method keeps its order (tested). The accelerations come from
 ``A(q) qdd = tau - b(q, qd, load)`` with A and b from ``ident.dynamics.torque`` (the same
 maths as ``forward_dynamics_core``): in one run from the torque at four accelerations, in
 a vmapped batch from one forward-mode pass, whichever is faster there
-(:func:`plant_accel`). The LuGre bristle state is advanced after each sub-step with the exact solution
-of its linear ODE at the screw rate of the sub-step start,
+(:func:`plant_accel`). The LuGre bristle state is advanced after each sub-step with the
+exact solution of its linear ODE at the screw rate of the sub-step start,
 z+ = z_ss + (z - z_ss) exp(-a h), a = sigma0 |v| / g(v) (first-order operator splitting;
 the bristle equation itself is stiff, a h reaches 10-100, and the exact update is stable for
 any a h).
