@@ -8,22 +8,31 @@ time) of
 - a batch of seeds: ``jax.vmap`` on one device (baseline), and
   :func:`ctrl.simulate.simulate_batch`, which splits the batch across the CPU cores shown as
   devices (:mod:`ctrl.parallel`; this script shows one device per core, ``--devices``);
-- one evaluation of the plant's forward dynamics (a calm period costs 4 x coarse_substeps
-  such evaluations, a period near a reversal 4 x substeps), by the two methods of
-  :func:`ctrl.plant.plant_accel` (the torque at four accelerations, used by one run; forward
-  mode, used under vmap), in one run and per lane of a 50-lane batch.
+- the cost of one step split into its parts, from the two single runs: the time per
+  evaluation of the plant's dynamics (a calm period costs 4 x coarse_substeps evaluations,
+  a period near a reversal 4 x substeps) and the rest of the step (sensors, controller,
+  logging), and what that implies for the 500x target.
+
+Then the same single run and split batch in a child process with XLA:CPU's small-loop
+hoisting off (``HIPSIM_XLA_SMALL_LOOP_BYTES=0``, see ``ident.xla_options``), the baseline of
+that option: XLA reads its options once per process, so this one baseline cannot run in
+the same process. Its results are compared with this process's before the ratio is printed.
 
 Every timed result is checked against the others first (same runs, same arithmetic).
 Run:
 
     python benchmarks/bench_sim.py [--cycles 5] [--batch 100] [--repeats 3] [--devices N]
+                                   [--no-child]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import subprocess
 import sys
+import tempfile
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -36,6 +45,9 @@ def _args(argv):
     ap.add_argument("--repeats", type=int, default=3, help="timed calls, best kept")
     ap.add_argument("--devices", type=int, default=None,
                     help="CPU devices to show (default: one per core, at most 8)")
+    ap.add_argument("--no-child", action="store_true",
+                    help="skip the child-process baseline with small-loop hoisting off")
+    ap.add_argument("--child-out", default=None, help=argparse.SUPPRESS)  # the child's mode
     return ap.parse_args(argv)
 
 
@@ -46,11 +58,12 @@ def main(argv=None):
     if args.devices is not None:
         os.environ[ENV_DEVICES] = str(args.devices)
     configure_host_devices()  # before JAX starts
+    if args.child_out is not None:
+        return _child(args)
 
     import dataclasses
 
     import jax
-    import jax.numpy as jnp
     import numpy as np
 
     import ident
@@ -78,6 +91,7 @@ def main(argv=None):
     sens = SensorConfig.default()
     chunk = n_steps_of(prof, 1)
     sim_s = args.cycles * prof.period
+    n_steps = args.cycles * chunk
     print(f"devices: {jax.devices()}; {os.cpu_count()} CPUs")
     print(f"sub-steps: {cfg.substeps} near reversals, {cfg.coarse_substeps} in calm periods "
           f"(baseline: {fixed.substeps} in every period)")
@@ -119,45 +133,76 @@ def main(argv=None):
     print(f"batch of {args.batch}, split over {len(jax.devices())} devices: {agg_s:7.1f}x "
           f"real time aggregate (compile {c_s:.1f} s), {t_v / t_s:.2f}x the vmap")
 
-    # one evaluation of the plant's accelerations, inside a scan over the ISO states (as in
-    # the simulation: varying inputs, one small program per step), by the two methods of
-    # ctrl.plant: the torque at four accelerations (what one run uses) and forward mode
-    # (what a vmapped batch uses), unbatched and over 50 lanes
-    from ctrl.plant import _accel_forward, _accel_probes, _model_params
-
-    pm = _model_params(cfg)
-    n = 1000
-    st = jax.vmap(prof)(jnp.arange(n) / 1000.0)
-    lanes = 1e-3 * jax.random.normal(jax.random.PRNGKey(2), (50, 3))
-
-    def scan_of(accel, batched):
-        @jax.jit
-        def run():
-            def body(s, x):
-                q, qd, qdd, load = x
-                if batched:
-                    a = jax.vmap(lambda dq, ss: accel(pm, q + dq + ss, qd, qdd, load))(lanes, s)
-                else:
-                    a = accel(pm, q + s, qd, qdd, load)
-                return s + 1e-12 * a, a
-            return jax.lax.scan(body, jnp.zeros((50, 3) if batched else 3), st)[1]
-        return run
-
-    per = {}
-    for batched in (False, True):
-        outs = {}
-        for name, accel in (("probes", _accel_probes), ("forward", _accel_forward)):
-            outs[name], t, _ = timed(scan_of(accel, batched))
-            per[name, batched] = t / n / (50 if batched else 1) * 1e6
-        d = float(np.abs(np.asarray(outs["probes"]) - np.asarray(outs["forward"])).max())
-        what = "per lane, 50 lanes" if batched else "one run"
-        print(f"plant accelerations, {what}: four-acceleration probes "
-              f"{per['probes', batched]:.3f} us, forward mode (baseline) "
-              f"{per['forward', batched]:.3f} us per evaluation, ratio "
-              f"{per['forward', batched] / per['probes', batched]:.2f}x; max |qdd difference| "
-              f"{d:.2g} rad/s^2")
+    # per step: a + e * (evaluations per period), from the fixed and the adaptive run
+    ev_a, ev_f = 4 * float(n_sub.mean()), 4.0 * fixed.substeps
+    e = (t_base - t_run) / n_steps / (ev_f - ev_a)
+    a = t_run / n_steps - e * ev_a
+    print(f"per step: {e * 1e6:.2f} us per dynamics evaluation x {ev_a:.1f} evaluations "
+          f"(adaptive; {ev_f:.0f} fixed) + {a * 1e6:.2f} us for the rest; 500x real time "
+          f"allows {1e6 / 500 / 1000:.1f} us per 1 ms step, and one RK4 sub-step per period "
+          f"alone costs {4 * e * 1e6:.1f} us")
     print(f"target 500x real time: single run {sim_s / t_run / 500:.3f} of it, the split "
           f"batch (aggregate) {agg_s / 500:.3f}")
+    if args.no_child:
+        return
+    with tempfile.TemporaryDirectory() as tmp:
+        out = os.path.join(tmp, "child.npz")
+        env = dict(os.environ, HIPSIM_XLA_SMALL_LOOP_BYTES="0")
+        flags = [f for f in env.get("XLA_FLAGS", "").split()
+                 if "xla_cpu_small_while_loop_byte_threshold" not in f]
+        env["XLA_FLAGS"] = " ".join(flags)
+        cmd = [sys.executable, os.path.abspath(__file__), "--cycles", str(args.cycles),
+               "--batch", str(args.batch), "--repeats", str(args.repeats), "--child-out", out]
+        if args.devices is not None:
+            cmd += ["--devices", str(args.devices)]
+        subprocess.run(cmd, env=env, check=True)
+        got = np.load(out)
+        info = json.loads(str(got["info"]))
+        d1 = float(np.abs(got["tau_run"] - np.asarray(res.tau)).max())
+        d2 = float(np.abs(got["tau_split"] - np.asarray(rs.tau)).max())
+    print(f"baseline, small-loop hoisting off (child process; max |tau difference| from this "
+          f"process: one run {d1:.2g} N m, batch {d2:.2g} N m):")
+    print(f"  single run, adaptive: {sim_s / info['t_run']:7.1f}x real time (compile "
+          f"{info['c_run']:.1f} s); hoisting on is {info['t_run'] / t_run:.2f}x faster")
+    print(f"  batch split over {len(jax.devices())} devices: "
+          f"{args.batch * sim_s / info['t_split']:7.1f}x real time aggregate (compile "
+          f"{info['c_split']:.1f} s); hoisting on is {info['t_split'] / t_s:.2f}x faster")
+
+
+def _child(args):
+    """The baseline process: the single run and the split batch, written to ``--child-out``."""
+    import jax
+    import numpy as np
+
+    import ident
+    from ctrl.sensors import SensorConfig
+    from ctrl.simulate import n_steps_of, simulate, simulate_batch
+    from ctrl.true_rig import default_collector, default_plant_config
+
+    prof = ident.iso14242_walking()
+    cfg, ctl, sens = default_plant_config(), default_collector(prof), SensorConfig.default()
+    chunk = n_steps_of(prof, 1)
+    keys = jax.random.split(jax.random.PRNGKey(1), args.batch)
+    keys = keys.at[0].set(jax.random.PRNGKey(0))
+    runs = {
+        "run": lambda: simulate(cfg, ctl, prof, args.cycles, jax.random.PRNGKey(0), sens,
+                                chunk_steps=chunk),
+        "split": lambda: simulate_batch(cfg, ctl, prof, args.cycles, keys, sens,
+                                        chunk_steps=chunk),
+    }
+    info, taus = {}, {}
+    for name, fn in runs.items():
+        t0 = time.perf_counter()
+        r = jax.block_until_ready(fn())
+        first = time.perf_counter() - t0
+        best = np.inf
+        for _ in range(args.repeats):
+            t1 = time.perf_counter()
+            r = jax.block_until_ready(fn())
+            best = min(best, time.perf_counter() - t1)
+        info[f"t_{name}"], info[f"c_{name}"] = best, first - best
+        taus[f"tau_{name}"] = np.asarray(r.tau)
+    np.savez(args.child_out, info=json.dumps(info), **taus)
 
 
 if __name__ == "__main__":

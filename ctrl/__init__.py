@@ -9,6 +9,8 @@ rate estimation), ``controllers`` (PD, augmented PD, computed torque), ``gains``
 
 import jax
 
+import ident  # noqa: F401  (before any computation: hipsim's XLA options, ident.xla_options)
+
 jax.config.update("jax_enable_x64", True)
 
 from ctrl.controllers import (  # noqa: E402

@@ -36,10 +36,11 @@ per period (below);
 within a period torque and load are constant, so the right-hand side is smooth there and
 the method keeps its order (tested). The accelerations come from
 ``A(q) qdd = tau - b(q, qd, load)`` with A and b from ``ident.dynamics.torque`` (the same
-maths as ``forward_dynamics_core``): in one run from the torque at four accelerations, in
-a vmapped batch from one forward-mode pass, whichever is faster there
-(:func:`plant_accel`). The LuGre bristle state is advanced after each sub-step with the
-exact solution of its linear ODE at the screw rate of the sub-step start,
+maths as ``forward_dynamics_core``), from one forward-mode pass (:func:`plant_accel`).
+The sub-step loop is small enough for XLA:CPU to compile as one native function
+(``ident.xla_options``), which is what makes a run fast. The LuGre bristle state is
+advanced after each sub-step with the exact solution of its linear ODE at the screw rate of
+the sub-step start,
 z+ = z_ss + (z - z_ss) exp(-a h), a = sigma0 |v| / g(v) (first-order operator splitting;
 the bristle equation itself is stiff, a h reaches 10-100, and the exact update is stable for
 any a h).
@@ -83,7 +84,7 @@ from jax import lax
 from ident import friction as fr
 from ident.dynamics import torque
 from ident.kinematics import kinematics
-from ident.linalg3 import solve3, tsolve3
+from ident.linalg3 import solve3
 from ident.params import Params
 
 __all__ = [
@@ -265,60 +266,13 @@ def _model_params(cfg: PlantConfig) -> Params:
     return p.replace(**sharp)
 
 
-_ACCEL_PROBE = 1e3
-"""[rad/s^2] size of the unit accelerations at which :func:`plant_accel` evaluates the
-torque to read off A(q) in an unbatched run: the inertial torque S A then is at least as
-large as b, so that (tau(S e_j) - tau(0)) / S loses no more than a bit or two to rounding
-(the accelerations agree with the forward-mode ones to 1e-14 relative, ``tests/test_plant.py``)."""
-
-
-def _accel_probes(pm: Params, q, qd, tau, load):
-    """qdd with A(q) qdd = tau - b(q, qd, load): torque at qdd = 0 and at S e_j.
-
-    The torque is affine in qdd (``ident.dynamics``), so b = tau(0) and A e_j =
-    (tau(S e_j) - b) / S, exact up to rounding. The four evaluations are one ``vmap`` over
-    qdd, which shares every term that does not depend on qdd (kinematics, friction), and
-    the 3x3 system is solved on scalars (:func:`ident.linalg3.tsolve3`).
-    """
-    probes = jnp.concatenate([jnp.zeros((1, 3)), _ACCEL_PROBE * jnp.eye(3)])
-    T = jax.vmap(lambda a: torque(pm, q, qd, a, load))(probes)  # (4, 3): row 0 is b
-    rows = tuple(tuple((T[1 + j, i] - T[0, i]) * (1.0 / _ACCEL_PROBE) for j in range(3))
-                 for i in range(3))
-    return jnp.stack(tsolve3(rows, tuple(tau[i] - T[0, i] for i in range(3))))
-
-
-def _accel_forward(pm: Params, q, qd, tau, load):
-    """The same qdd with A from one forward-mode pass (three tangents) and a (3, 3) solve."""
-    def tau_of(a):
-        t = torque(pm, q, qd, a, load)
-        return t, t
-
-    A, b = jax.jacfwd(tau_of, has_aux=True)(jnp.zeros(3))
-    return solve3(A, tau - b)
-
-
-# One run: the probes (4.5x faster per evaluation than forward mode inside the simulation
-# loop, where every operation is a few scalars). A batch (vmap, batch_map): forward mode,
-# which vectorises better over lanes (the probes cost 1.15x as much per lane there).
-# Measured in benchmarks/bench_sim.py; both give qdd to rounding.
-_accel = jax.custom_batching.custom_vmap(_accel_probes)
-
-
-@_accel.def_vmap
-def _accel_batched(axis_size, in_batched, pm, q, qd, tau, load):
-    axes = jax.tree.map(lambda b: 0 if b else None, in_batched)
-    return jax.vmap(_accel_forward, in_axes=tuple(axes))(pm, q, qd, tau, load), True
-
-
 def plant_accel(cfg: PlantConfig, q, qd, z, tau, load):
     """Plant accelerations qdd (3,) [rad/s^2] and screw rates (3,) [rad/s].
 
-    Solves A(q) qdd = tau - b(q, qd, load) - f_lugre(z, theta-dot), A = d tau / d qdd and
-    b = tau at qdd = 0 of ``ident.dynamics.torque``. Unbatched, A comes from the torque at
-    four accelerations (:func:`_accel_probes`); under ``vmap`` from forward mode
-    (:func:`_accel_forward`): the faster of the two in each case
-    (``benchmarks/bench_sim.py``), the same values to rounding. Not differentiable
-    (``custom_vmap``); differentiate ``ident.dynamics`` instead.
+    Solves A(q) qdd = tau - b(q, qd, load) - f_lugre(z, theta-dot) with A = d tau / d qdd
+    and b = tau at qdd = 0, both from one forward-mode pass through ``ident.dynamics.torque``
+    (three tangents; the torque is affine in qdd, so A and b are exact), then a 3x3 solve
+    on scalars (``ident.linalg3.solve3``). Differentiable.
     The screw rates are returned for the LuGre law only (zeros otherwise: they cost a second
     kinematics evaluation).
 
@@ -334,7 +288,13 @@ def plant_accel(cfg: PlantConfig, q, qd, z, tau, load):
     if cfg.friction_law == "lugre":
         _, thd = screw_angles(cfg.params, q, qd)
         tau = tau - fr.lugre_force(z, thd, _lugre_params(cfg.params, cfg))
-    return _accel(pm, q, qd, tau, load), thd
+
+    def tau_of(a):
+        t = torque(pm, q, qd, a, load)
+        return t, t
+
+    A, b = jax.jacfwd(tau_of, has_aux=True)(jnp.zeros(3))
+    return solve3(A, tau - b), thd
 
 
 def _lugre_update(z, v, lp: fr.LuGreParams, h):

@@ -1,6 +1,10 @@
 """hipsim.ident: the model of the 2(3PUS+S) manipulator and its identification."""
 
-import jax
+from ident.xla_options import configure_small_loops
+
+configure_small_loops()  # before JAX starts its CPU client (ident.xla_options)
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 

@@ -31,7 +31,7 @@ from jax.interpreters import ad, batching, mlir
 
 __all__ = [
     "det3", "adj3", "inv3", "solve3", "cross", "skew", "matmul", "matvec",
-    "tcross", "tdot", "tsolve3", "sincos", "fuse_outputs", "broadcast_constants",
+    "tcross", "tdot", "sincos", "fuse_outputs", "broadcast_constants",
 ]
 
 
@@ -118,21 +118,6 @@ def tcross(u, v):
 def tdot(u, v):
     """Dot product of component-form vectors (tuples of 3 arrays)."""
     return u[0] * v[0] + u[1] * v[1] + u[2] * v[2]
-
-
-def tsolve3(rows, r):
-    """Solve A x = r in component form: ``rows`` = (a0, a1, a2), the rows of A, and r are
-    component vectors; returns x as one.
-
-    Cramer's rule through the cofactor rows: x = (r0 a1 x a2 + r1 a2 x a0 + r2 a0 x a1) /
-    (a0 . a1 x a2), since a_i . (a_j x a_k) is det A for (i, j, k) a cyclic permutation and 0
-    otherwise. One divide, every operation elementwise over the batch. Singular A gives
-    inf/nan, as :func:`solve3`.
-    """
-    c = (tcross(rows[1], rows[2]), tcross(rows[2], rows[0]), tcross(rows[0], rows[1]))
-    inv_det = 1.0 / tdot(rows[0], c[0])
-    return tuple((r[0] * c[0][k] + r[1] * c[1][k] + r[2] * c[2][k]) * inv_det
-                 for k in range(3))
 
 
 # Cody-Waite split of pi/2 (33 + 33 + 53 bits; fdlibm's __ieee754_rem_pio2 constants) and

@@ -5,6 +5,8 @@ import os
 import jax
 import pytest
 
+import ident  # before any test computes: hipsim's XLA options (ident.xla_options)
+
 # the hipsim commands called in-process keep no compilation cache (tests are hermetic)
 os.environ.setdefault("HIPSIM_COMPILE_CACHE", "off")
 
@@ -18,13 +20,9 @@ def key():
 
 @pytest.fixture(scope="session")
 def params():
-    import ident
-
     return ident.default_params()
 
 
 @pytest.fixture(scope="session")
 def iso():
-    import ident
-
     return ident.iso14242_walking()

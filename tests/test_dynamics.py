@@ -20,7 +20,7 @@ from ident.dynamics import (
     mass_matrix,
     torque,
 )
-from ident.linalg3 import fuse_outputs, sincos, solve3, tsolve3
+from ident.linalg3 import fuse_outputs, sincos
 from ident.params import FIELD_DOCS
 
 DEG = np.pi / 180
@@ -382,21 +382,6 @@ def test_sincos_matches_libm_and_differentiates_exactly():
     ds = jax.jit(jax.vmap(jax.grad(lambda y: sincos(y)[0])))(x)
     # the custom JVP returns the computed cosine (another compilation: 1 ulp of FMA freedom)
     np.testing.assert_allclose(ds, c, rtol=0, atol=EPS)
-
-
-def test_tsolve3_solves_like_solve3():
-    """Component-form Cramer's rule against the array form and numpy on 200 random systems
-    with condition numbers up to ~1e3: both are exact formulas, so they agree to rounding
-    amplified by the condition number (rtol 1e-11 leaves a factor 100 over 1e3 eps)."""
-    rng = np.random.default_rng(4)
-    a = rng.normal(size=(200, 3, 3)) + 3 * np.eye(3)
-    b = rng.normal(size=(200, 3))
-    rows = tuple(tuple(jnp.asarray(a[:, i, j]) for j in range(3)) for i in range(3))
-    x = np.stack(jax.jit(tsolve3)(rows, tuple(jnp.asarray(b[:, i]) for i in range(3))), axis=-1)
-    np.testing.assert_allclose(x, np.linalg.solve(a, b[..., None])[..., 0], rtol=1e-11,
-                               atol=1e-12)
-    np.testing.assert_allclose(x, solve3(jnp.asarray(a), jnp.asarray(b)), rtol=1e-11,
-                               atol=1e-12)
 
 
 def test_fuse_outputs_is_an_exact_identity_in_every_transform():

@@ -94,14 +94,13 @@ def test_ideal_run_tracks_reference_and_load_lag_is_exact(ideal_run):
 
 
 @pytest.mark.parametrize("law", ["smooth", "stribeck", "lugre"])
-def test_plant_accel_one_run_and_batched_agree_with_forward_dynamics(iso, law):
-    """One run reads A(q) off the torque at four accelerations, a vmapped batch uses
-    forward mode (ctrl.plant._accel); both must give ident.dynamics' forward dynamics of the
-    plant's Params. Tolerance 1e-11 relative to |qdd|max: the probe difference loses a few
-    bits to rounding (S A is as large as b), the solve adds the condition number of A
-    (~1e2 on the ISO cycle)."""
+def test_plant_accel_agrees_with_forward_dynamics(iso, law):
+    """The plant's accelerations, in one run and vmapped, are ident.dynamics' forward
+    dynamics of the plant's Params (LuGre force subtracted), and d qdd / d tau = A^-1.
+    Tolerance 1e-11 relative to |qdd|max: two compilations of the same formulas differ by
+    rounding times the condition number of A (~1e2 on the ISO cycle)."""
     from ctrl.plant import _model_params, plant_accel
-    from ident.dynamics import forward_dynamics_core
+    from ident.dynamics import forward_dynamics_core, torque_matrix
 
     cfg = default_plant_config(friction_law=law)
     t = jnp.linspace(0.0, iso.period, 40, endpoint=False)
@@ -122,8 +121,13 @@ def test_plant_accel_one_run_and_batched_agree_with_forward_dynamics(iso, law):
     scale = np.abs(want).max()
     np.testing.assert_allclose(single, want, rtol=0, atol=1e-11 * scale)
     np.testing.assert_allclose(batched, want, rtol=0, atol=1e-11 * scale)
-    # two code paths ran (the same bits for all 120 values would mean one ran twice)
-    assert not np.array_equal(single, batched)
+    # differentiable: the torque enters linearly, qdd = A^-1 (tau - ...), so the Jacobian
+    # with respect to tau is A^-1 exactly (same 1e-11 relative for the same reason)
+    dq_dtau = np.asarray(jax.jit(jax.vmap(jax.jacfwd(
+        lambda a, b, c, d, e: plant_accel(cfg, a, b, c, d, e)[0], argnums=3)))(
+        q, qd, z, tau, load))
+    a_inv = np.linalg.inv(np.asarray(torque_matrix(pm, q)))
+    np.testing.assert_allclose(dq_dtau, a_inv, rtol=0, atol=1e-11 * np.abs(a_inv).max())
 
 
 def test_rk4_error_shrinks_at_fourth_order(iso):

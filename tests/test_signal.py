@@ -94,8 +94,12 @@ def test_kalman_cutoff_is_wiener_gain(model, d):
 
 
 # filterpy is the reference. Same equations; the vectorised one switches to the converged
-# gain (relative change < 1e-13) and runs it through lfilter, so agreement is at round-off:
-# 1e-9 relative leaves 100x over the 1e-11 observed on the second derivative.
+# gain (relative change < 1e-13) and runs it through lfilter, so agreement is at round-off
+# of the reference itself: its RTS smoother inverts the prior covariance, whose condition
+# number is 1e9 (ca) and 2.7e13 (cj) here, so its last digits depend on the LAPACK build.
+# Observed on the second derivative (the smallest-variance state, at the smoother's end):
+# 4e-11 (ca) and 0.8-1.25e-9 (cj, numpy 2.4 / OpenBLAS; 1e-11 with an earlier build).
+# Tolerances 1e-9 (ca, 25x) and 1e-8 (cj, 8x) relative to the largest value.
 @pytest.mark.parametrize("model", ["ca", "cj"])
 @pytest.mark.parametrize("n", [150, 700])
 def test_kalman_equals_filterpy(model, n):
@@ -106,8 +110,9 @@ def test_kalman_equals_filterpy(model, n):
     x = x + std * rng.standard_normal(x.shape)
     fast = sg.kalman_derivatives(x, FS, std, cutoff_hz=FC, model=model)
     ref = sg.kalman_derivatives_filterpy(x, FS, std, cutoff_hz=FC, model=model)
+    rel = {"ca": 1e-9, "cj": 1e-8}[model]
     for a, b in zip(fast, ref, strict=True):
-        np.testing.assert_allclose(a, b, rtol=0, atol=1e-9 * np.abs(b).max())
+        np.testing.assert_allclose(a, b, rtol=0, atol=rel * np.abs(b).max())
 
 
 # A local cubic fit reproduces a cubic exactly, ends included (polynomial end mode); only
