@@ -11,7 +11,8 @@ time) of
 - the cost of one step split into its parts, from the two single runs: the time per
   evaluation of the plant's dynamics (a calm period costs 4 x coarse_substeps evaluations,
   a period near a reversal 4 x substeps) and the rest of the step (sensors, controller,
-  logging), and what that implies for the 500x target.
+  logging), and what that implies for the 500x target (a difference of two timings: on a
+  shared machine it moves by tens of percent from run to run).
 
 Then the same single run and split batch in a child process with XLA:CPU's small-loop
 hoisting off (``HIPSIM_XLA_SMALL_LOOP_BYTES=0``, see ``ident.xla_options``), the baseline of
@@ -51,6 +52,50 @@ def _args(argv):
     return ap.parse_args(argv)
 
 
+def _timed(fn, repeats):
+    """(result, best wall time of ``repeats`` calls after the first, compile estimate)."""
+    import jax
+    import numpy as np
+
+    t0 = time.perf_counter()
+    out = jax.block_until_ready(fn())
+    first = time.perf_counter() - t0
+    best = np.inf
+    for _ in range(repeats):
+        t1 = time.perf_counter()
+        out = jax.block_until_ready(fn())
+        best = min(best, time.perf_counter() - t1)
+    return out, best, first - best
+
+
+def _workload(args):
+    """The timed runs, shared by this process and the baseline child: the default rig and
+    collector, ``one(plant_cfg)`` (seed 0) and ``split()`` (the batch of seeds, lane 0 =
+    seed 0, split over the devices)."""
+    import jax
+
+    import ident
+    from ctrl.sensors import SensorConfig
+    from ctrl.simulate import n_steps_of, simulate, simulate_batch
+    from ctrl.true_rig import default_collector, default_plant_config
+
+    prof = ident.iso14242_walking()
+    cfg, ctl, sens = default_plant_config(), default_collector(prof), SensorConfig.default()
+    chunk = n_steps_of(prof, 1)
+    keys = jax.random.split(jax.random.PRNGKey(1), args.batch)
+    keys = keys.at[0].set(jax.random.PRNGKey(0))
+
+    def one(c):
+        return simulate(c, ctl, prof, args.cycles, jax.random.PRNGKey(0), sens,
+                        chunk_steps=chunk)
+
+    def split():
+        return simulate_batch(cfg, ctl, prof, args.cycles, keys, sens, chunk_steps=chunk)
+
+    return dict(prof=prof, cfg=cfg, ctl=ctl, sens=sens, chunk=chunk, keys=keys, one=one,
+                split=split)
+
+
 def main(argv=None):
     args = _args(argv)
     from experiments.host import ENV_DEVICES, configure_host_devices
@@ -66,39 +111,23 @@ def main(argv=None):
     import jax
     import numpy as np
 
-    import ident
     from ctrl.plant import plant_substeps
-    from ctrl.sensors import SensorConfig
-    from ctrl.simulate import n_steps_of, simulate, simulate_batch
-    from ctrl.true_rig import default_collector, default_plant_config
+    from ctrl.simulate import simulate
+    from ident.xla_options import ENV_SMALL_LOOPS, SMALL_LOOP_OPTION
 
-    def timed(fn, repeats=args.repeats):
-        """(result, best wall time of ``repeats`` calls after the first, compile estimate)."""
-        t0 = time.perf_counter()
-        out = jax.block_until_ready(fn())
-        first = time.perf_counter() - t0
-        best = np.inf
-        for _ in range(repeats):
-            t1 = time.perf_counter()
-            out = jax.block_until_ready(fn())
-            best = min(best, time.perf_counter() - t1)
-        return out, best, first - best
+    def timed(fn):
+        return _timed(fn, args.repeats)
 
-    prof = ident.iso14242_walking()
-    cfg = default_plant_config()
+    w = _workload(args)
+    prof, cfg, ctl, sens, chunk, keys = (w[k] for k in ("prof", "cfg", "ctl", "sens", "chunk",
+                                                        "keys"))
+    one, split = w["one"], w["split"]
     fixed = dataclasses.replace(cfg, coarse_substeps=0)
-    ctl = default_collector(prof)
-    sens = SensorConfig.default()
-    chunk = n_steps_of(prof, 1)
     sim_s = args.cycles * prof.period
     n_steps = args.cycles * chunk
     print(f"devices: {jax.devices()}; {os.cpu_count()} CPUs")
     print(f"sub-steps: {cfg.substeps} near reversals, {cfg.coarse_substeps} in calm periods "
           f"(baseline: {fixed.substeps} in every period)")
-
-    def one(c, seed=0):
-        return simulate(c, ctl, prof, args.cycles, jax.random.PRNGKey(seed), sens,
-                        chunk_steps=chunk)
 
     res, t_run, c_run = timed(lambda: one(cfg))
     base, t_base, c_base = timed(lambda: one(fixed))
@@ -111,15 +140,9 @@ def main(argv=None):
     print(f"single run, adaptive: {sim_s / t_run:7.1f}x real time (compile {c_run:.1f} s), "
           f"{t_base / t_run:.2f}x the fixed")
 
-    keys = jax.random.split(jax.random.PRNGKey(1), args.batch)
-    keys = keys.at[0].set(jax.random.PRNGKey(0))
-
     def vmapped():
         return jax.vmap(lambda k: simulate(cfg, ctl, prof, args.cycles, k, sens,
                                            chunk_steps=chunk))(keys)
-
-    def split():
-        return simulate_batch(cfg, ctl, prof, args.cycles, keys, sens, chunk_steps=chunk)
 
     rv, t_v, c_v = timed(vmapped)
     rs, t_s, c_s = timed(split)
@@ -147,9 +170,9 @@ def main(argv=None):
         return
     with tempfile.TemporaryDirectory() as tmp:
         out = os.path.join(tmp, "child.npz")
-        env = dict(os.environ, HIPSIM_XLA_SMALL_LOOP_BYTES="0")
-        flags = [f for f in env.get("XLA_FLAGS", "").split()
-                 if "xla_cpu_small_while_loop_byte_threshold" not in f]
+        # this process's XLA_FLAGS holds the option (ident set it): drop it, and set 0
+        env = dict(os.environ, **{ENV_SMALL_LOOPS: "0"})
+        flags = [f for f in env.get("XLA_FLAGS", "").split() if SMALL_LOOP_OPTION not in f]
         env["XLA_FLAGS"] = " ".join(flags)
         cmd = [sys.executable, os.path.abspath(__file__), "--cycles", str(args.cycles),
                "--batch", str(args.batch), "--repeats", str(args.repeats), "--child-out", out]
@@ -171,36 +194,12 @@ def main(argv=None):
 
 def _child(args):
     """The baseline process: the single run and the split batch, written to ``--child-out``."""
-    import jax
     import numpy as np
 
-    import ident
-    from ctrl.sensors import SensorConfig
-    from ctrl.simulate import n_steps_of, simulate, simulate_batch
-    from ctrl.true_rig import default_collector, default_plant_config
-
-    prof = ident.iso14242_walking()
-    cfg, ctl, sens = default_plant_config(), default_collector(prof), SensorConfig.default()
-    chunk = n_steps_of(prof, 1)
-    keys = jax.random.split(jax.random.PRNGKey(1), args.batch)
-    keys = keys.at[0].set(jax.random.PRNGKey(0))
-    runs = {
-        "run": lambda: simulate(cfg, ctl, prof, args.cycles, jax.random.PRNGKey(0), sens,
-                                chunk_steps=chunk),
-        "split": lambda: simulate_batch(cfg, ctl, prof, args.cycles, keys, sens,
-                                        chunk_steps=chunk),
-    }
+    w = _workload(args)
     info, taus = {}, {}
-    for name, fn in runs.items():
-        t0 = time.perf_counter()
-        r = jax.block_until_ready(fn())
-        first = time.perf_counter() - t0
-        best = np.inf
-        for _ in range(args.repeats):
-            t1 = time.perf_counter()
-            r = jax.block_until_ready(fn())
-            best = min(best, time.perf_counter() - t1)
-        info[f"t_{name}"], info[f"c_{name}"] = best, first - best
+    for name, fn in (("run", lambda: w["one"](w["cfg"])), ("split", w["split"])):
+        r, info[f"t_{name}"], info[f"c_{name}"] = _timed(fn, args.repeats)
         taus[f"tau_{name}"] = np.asarray(r.tau)
     np.savez(args.child_out, info=json.dumps(info), **taus)
 

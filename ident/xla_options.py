@@ -5,10 +5,10 @@ operations, with a fixed cost per kernel. The rig simulation is a long sequentia
 whose body is a few hundred scalar operations (:func:`ctrl.plant.plant_integrate` evaluates
 the dynamics 4 to 24 times per 1 ms control period), so that per-kernel cost, not the
 arithmetic, would set its speed. XLA:CPU's *small while loop hoisting* compiles a while loop
-whose operands and results occupy less than ``xla_cpu_small_while_loop_byte_threshold``
-bytes as one native function instead. XLA's default threshold, 1024 bytes, is smaller than
+whose bytes accessed (XLA's cost estimate) stay below ``xla_cpu_small_while_loop_byte_threshold``
+as one native function instead. XLA's default threshold, 1024 bytes, is smaller than
 the plant's sub-step loop (its operands include the parameter pytree); hipsim raises it to
-:data:`DEFAULT_SMALL_LOOP_BYTES`. That makes one closed-loop run about 3x faster
+:data:`DEFAULT_SMALL_LOOP_BYTES`. That makes one closed-loop run about 2.6x faster
 (``benchmarks/bench_sim.py`` prints the ratio against a child process with the option off)
 and leaves the large chunked loops of identification, whose operands are whole data
 chunks, as they were (``benchmarks/bench_identify.py``: the same time either way).
@@ -16,8 +16,9 @@ chunks, as they were (``benchmarks/bench_identify.py``: the same time either way
 XLA reads ``XLA_FLAGS`` once, when JAX first needs a backend, so this module has no JAX
 import and :func:`configure_small_loops` runs when ``ident`` is imported (``ident`` and
 ``ctrl`` import it before they compute anything). Changing the option changes how XLA
-orders a few floating-point operations: results agree to rounding (1e-14 relative), not
-bit for bit, with runs made with another setting.
+orders a few floating-point operations: results agree to rounding (a closed-loop run's
+torques within 5e-13 N m of up to 0.86 N m), not bit for bit, with runs made with another
+setting.
 
 Environment:
     ``HIPSIM_XLA_SMALL_LOOP_BYTES``: an integer >= 0, the threshold [bytes] to set (0 turns
@@ -120,8 +121,8 @@ def configure_small_loops(environ=None) -> int | None:
     if environ is None and _backend_started():
         warnings.warn(
             "hipsim: JAX's backend started before ident/ctrl was imported, so XLA:CPU keeps "
-            f"its default {SMALL_LOOP_OPTION} and the closed-loop simulation runs about 3x "
-            "slower; import ident (or ctrl) before running JAX code, or set "
+            f"its default {SMALL_LOOP_OPTION} and the closed-loop simulation runs about "
+            "2.6x slower; import ident (or ctrl) before running JAX code, or set "
             f"XLA_FLAGS='{_EXTRA}{SMALL_LOOP_OPTION}={n}' before starting Python "
             f"({ENV_SMALL_LOOPS}=off silences this)", RuntimeWarning, stacklevel=3)
         return None
