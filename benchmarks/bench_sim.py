@@ -12,7 +12,11 @@ time) of
   evaluation of the plant's dynamics (a calm period costs 4 x coarse_substeps evaluations,
   a period near a reversal 4 x substeps) and the rest of the step (sensors, controller,
   logging), and what that implies for the 500x target (a difference of two timings: on a
-  shared machine it moves by tens of percent from run to run).
+  shared machine it moves by tens of percent from run to run);
+- the floor of the issue's scheme (RK4 at a sub-step of the control period), timed directly:
+  one RK4 sub-step per period and nothing else, along the run's states; and the whole run
+  with one sub-step in every period, reversals included (stable there, but about a count
+  off: not a configuration to log with, only the ceiling of the scheme's speed).
 
 Then the same single run and split batch in a child process with XLA:CPU's small-loop
 hoisting off (``HIPSIM_XLA_SMALL_LOOP_BYTES=0``, see ``ident.xla_options``), the baseline of
@@ -164,6 +168,21 @@ def main(argv=None):
           f"(adaptive; {ev_f:.0f} fixed) + {a * 1e6:.2f} us for the rest; 500x real time "
           f"allows {1e6 / 500 / 1000:.1f} us per 1 ms step, and one RK4 sub-step per period "
           f"alone costs {4 * e * 1e6:.1f} us")
+    # the floor of any run under the issue's scheme, timed directly rather than inferred:
+    # one RK4 sub-step per period (the fewest the scheme allows) and nothing else, along the
+    # run's own states, each period's start depending on the previous result (as in a run)
+    t_sub = _substep_floor(cfg, res, 1.0 / 1000.0, args.repeats)
+    floor_cfg = dataclasses.replace(cfg, substeps=1, coarse_substeps=0)
+    r1, t_one, c_one = timed(lambda: one(floor_cfg))
+    dq1 = float(np.abs(np.asarray(r1.q) - np.asarray(base.q)).max())
+    print(f"floor: one RK4 sub-step per period alone (no sensors, controller or logging), "
+          f"timed along the run's states: {t_sub * 1e6:.2f} us per step, at most "
+          f"{1e-3 / t_sub:.0f}x real time for any run integrated this way")
+    print(f"floor: the whole run with one sub-step in every period, reversals included "
+          f"(max |q difference| from the fixed run {dq1:.2g} rad, "
+          f"{dq1 / (2 * np.pi / 2**17):.2f} encoder counts): {sim_s / t_one:7.1f}x real time "
+          f"(compile {c_one:.1f} s), {t_one / n_steps * 1e6:.2f} us per step, "
+          f"{t_run / t_one:.2f}x the adaptive run")
     print(f"target 500x real time: single run {sim_s / t_run / 500:.3f} of it, the split "
           f"batch (aggregate) {agg_s / 500:.3f}")
     if args.no_child:
@@ -186,10 +205,37 @@ def main(argv=None):
     print(f"baseline, small-loop hoisting off (child process; max |tau difference| from this "
           f"process: one run {d1:.2g} N m, batch {d2:.2g} N m):")
     print(f"  single run, adaptive: {sim_s / info['t_run']:7.1f}x real time (compile "
-          f"{info['c_run']:.1f} s); hoisting on is {info['t_run'] / t_run:.2f}x faster")
+          f"{info['c_run']:.1f} s); hoisting on: {info['t_run'] / t_run:.2f}x this speed")
     print(f"  batch split over {len(jax.devices())} devices: "
           f"{args.batch * sim_s / info['t_split']:7.1f}x real time aggregate (compile "
-          f"{info['c_split']:.1f} s); hoisting on is {info['t_split'] / t_s:.2f}x faster")
+          f"{info['c_split']:.1f} s); hoisting on: {info['t_split'] / t_s:.2f}x this speed")
+
+
+def _substep_floor(cfg, res, dt, repeats):
+    """Wall time per period [s] of ``plant_integrate`` with one RK4 sub-step, in a scan over
+    the periods of ``res`` (logged q, qd, z, applied tau and load). Each period starts from
+    its logged state nudged by 1e-200 times the previous period's result, a dependency
+    that leaves the values unchanged (the nudge rounds away against the angles)
+    but stops XLA from overlapping periods, as the state chain of a real run does."""
+    import jax
+    import jax.numpy as jnp
+    from jax import lax
+
+    from ctrl.plant import plant_integrate
+
+    @jax.jit
+    def run(q, qd, z, tau, load):
+        def body(prev, x):
+            q0, qd0, z0, u, f = x
+            q1, qd1, z1, _ = plant_integrate(cfg, q0 + 1e-200 * prev, qd0, z0, u, f, dt, 1)
+            return q1 - q0, None
+
+        last, _ = lax.scan(body, jnp.zeros(3), (q, qd, z, tau, load))
+        return last
+
+    args = (res.q, res.qd, res.z, res.tau, res.load)
+    _, best, _ = _timed(lambda: run(*args), repeats)
+    return best / res.q.shape[0]
 
 
 def _child(args):
