@@ -66,7 +66,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="load-cell noise std [N] (default 5)")
     p.add_argument("--hydraulic-noise", type=float, default=None,
                    help="loading-system load noise std [N] (default 20)")
+    p.add_argument("--encoder-counts", type=float, default=None,
+                   help="motor encoder counts per revolution, 0 = no quantisation "
+                        "(default 131072, 17 bits)")
+    p.add_argument("--torque-gain-error", type=float, default=None,
+                   help="std of the per-motor torque gain error drawn once per run [1] "
+                        "(default 0.01)")
+    p.add_argument("--ahrs-bias-walk-deg", type=float, default=None,
+                   help="AHRS bias random-walk intensity [deg/sqrt(s)] (default 0.03)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+# the sensor options (SensorConfig fields), each off --ideal-sensors
+_SENSOR_OPTIONS = ("torque-noise", "ahrs-noise-deg", "load-noise", "encoder-counts",
+                   "torque-gain-error", "ahrs-bias-walk-deg")
 
 
 def _check_int(name, v, lo):
@@ -92,8 +105,12 @@ def build(args):
     _check_int("substeps", args.substeps, 1)
     if args.coarse_substeps is not None:
         _check_int("coarse-substeps", args.coarse_substeps, 0)
-    for name in ("torque-noise", "ahrs-noise-deg", "load-noise", "hydraulic-noise"):
+    for name in ("hydraulic-noise", *_SENSOR_OPTIONS):
         _check_nonneg(name, getattr(args, name.replace("-", "_")))
+    given = [n for n in _SENSOR_OPTIONS if getattr(args, n.replace("-", "_")) is not None]
+    if args.ideal_sensors and given:
+        raise ValueError(f"--ideal-sensors turns every sensor error off; it cannot be combined "
+                         f"with {', '.join('--' + n for n in given)}")
     if not (math.isfinite(args.period) and args.period > 0):
         raise ValueError(f"--period: expected a positive number of seconds, got {args.period}")
     profile = ident.builtin_profile(args.profile, period=args.period)
@@ -122,6 +139,15 @@ def build(args):
             sensors = sensors.replace(ahrs_noise=math.radians(args.ahrs_noise_deg))
         if args.load_noise is not None:
             sensors = sensors.replace(load_noise=args.load_noise)
+        if args.encoder_counts is not None:
+            if args.encoder_counts != round(args.encoder_counts):
+                raise ValueError(f"--encoder-counts: expected a whole number of counts per "
+                                 f"revolution, got {args.encoder_counts}")
+            sensors = sensors.replace(encoder_counts=args.encoder_counts)
+        if args.torque_gain_error is not None:
+            sensors = sensors.replace(torque_gain_error=args.torque_gain_error)
+        if args.ahrs_bias_walk_deg is not None:
+            sensors = sensors.replace(ahrs_bias_walk=math.radians(args.ahrs_bias_walk_deg))
     controller = default_collector(profile)
     # n_steps_of raises if the period does not hold a whole number of samples
     from ctrl.simulate import n_steps_of
@@ -156,7 +182,7 @@ def _argv_of(args) -> list[str]:
         out += ["--true-params", str(args.true_params)]
     if args.ideal_sensors:
         out.append("--ideal-sensors")
-    for name in ("torque-noise", "ahrs-noise-deg", "load-noise", "hydraulic-noise"):
+    for name in (*_SENSOR_OPTIONS, "hydraulic-noise"):
         v = getattr(args, name.replace("-", "_"))
         if v is not None:
             out += [f"--{name}", repr(float(v))]

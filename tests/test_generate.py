@@ -104,12 +104,38 @@ def test_true_params_file_and_parquet(tmp_path):
     (["--profile", "no-such-profile"], "no-such-profile"),
     (["--coarse-substeps", "7"], "--coarse-substeps"),
     (["--coarse-substeps", "1", "--friction", "lugre"], "--coarse-substeps"),
+    (["--encoder-counts", "1000.5"], "--encoder-counts"),
+    (["--torque-gain-error", "-0.01"], "--torque-gain-error"),
+    (["--ahrs-bias-walk-deg", "nan"], "--ahrs-bias-walk-deg"),
+    (["--ideal-sensors", "--load-noise", "1"], "--load-noise"),
+    (["--ideal-sensors", "--encoder-counts", "4096", "--torque-noise", "0"],
+     "--torque-noise, --encoder-counts"),
 ])
 def test_bad_arguments(tmp_path, capsys, args, needle):
     out = tmp_path / "x"
     assert main(["generate", "--out", str(out), "--no-progress", *args]) == 2
     assert needle in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_sensor_options_reach_the_log(tmp_path):
+    """Each sensor option sets its SensorConfig field (SI in the sidecar) and is recorded in
+    the command that regenerates the run; the encoder option shows in the logged angles."""
+    out = tmp_path / "s"
+    assert _gen(out, "--encoder-counts", "4096", "--torque-gain-error", "0.02",
+                "--ahrs-bias-walk-deg", "0.1", "--torque-noise", "0.001") == 0
+    log = read_log(out / "log.csv")
+    sens = log.meta["extra"]["sensors"]
+    assert sens["encoder_counts"] == 4096.0
+    assert sens["torque_gain_error"] == 0.02 and sens["torque_noise"] == 0.001
+    assert sens["ahrs_bias_walk"] == pytest.approx(np.radians(0.1), rel=1e-15)
+    # 12-bit encoder: every logged angle is a whole number of 2 pi / 4096 steps
+    counts = log.theta / (2 * np.pi / 4096)
+    np.testing.assert_allclose(counts, np.round(counts), rtol=0, atol=1e-6)
+    cmd = json.loads((out / "config.json").read_text())["command"]
+    for opt in ("--encoder-counts 4096.0", "--torque-gain-error 0.02",
+                "--ahrs-bias-walk-deg 0.1", "--torque-noise 0.001"):
+        assert opt in cmd, opt
 
 
 def test_shipped_dataset_regenerates(tmp_path):
