@@ -171,16 +171,18 @@ def main(argv=None):
     # the floor of any run under the scheme, timed directly rather than inferred:
     # one RK4 sub-step per period (the fewest the scheme allows) and nothing else, along the
     # run's own states, each period's start depending on the previous result (as in a run)
-    t_sub = _substep_floor(cfg, res, 1.0 / 1000.0, args.repeats)
+    dt = 1.0 / 1000.0  # the workload's control period [s]
+    t_sub = _substep_floor(cfg, res, dt, args.repeats)
     floor_cfg = dataclasses.replace(cfg, substeps=1, coarse_substeps=0)
     r1, t_one, c_one = timed(lambda: one(floor_cfg))
     dq1 = float(np.abs(np.asarray(r1.q) - np.asarray(base.q)).max())
     print(f"floor: one RK4 sub-step per period alone (no sensors, controller or logging), "
           f"timed along the run's states: {t_sub * 1e6:.2f} us per step, at most "
-          f"{1e-3 / t_sub:.0f}x real time for any run integrated this way")
+          f"{dt / t_sub:.0f}x real time for any run integrated this way")
     print(f"floor: the whole run with one sub-step in every period, reversals included "
           f"(max |q difference| from the fixed run {dq1:.2g} rad, "
-          f"{dq1 / (2 * np.pi / 2**17):.2f} encoder counts): {sim_s / t_one:7.1f}x real time "
+          f"{dq1 / (2 * np.pi / float(sens.encoder_counts)):.2f} encoder counts): "
+          f"{sim_s / t_one:7.1f}x real time "
           f"(compile {c_one:.1f} s), {t_one / n_steps * 1e6:.2f} us per step, "
           f"{t_run / t_one:.2f}x the adaptive run")
     print(f"target 500x real time: single run {sim_s / t_run / 500:.3f} of it, the split "

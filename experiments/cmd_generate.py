@@ -77,9 +77,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-# the sensor options (SensorConfig fields), each off --ideal-sensors
-_SENSOR_OPTIONS = ("torque-noise", "ahrs-noise-deg", "load-noise", "encoder-counts",
-                   "torque-gain-error", "ahrs-bias-walk-deg")
+# the sensor options: option -> (SensorConfig field, conversion to SI); none goes with
+# --ideal-sensors
+_SENSOR_OPTIONS = {
+    "torque-noise": ("torque_noise", float),
+    "ahrs-noise-deg": ("ahrs_noise", math.radians),
+    "load-noise": ("load_noise", float),
+    "encoder-counts": ("encoder_counts", float),
+    "torque-gain-error": ("torque_gain_error", float),
+    "ahrs-bias-walk-deg": ("ahrs_bias_walk", math.radians),
+}
+
+
+def _opt(args, name):
+    return getattr(args, name.replace("-", "_"))
 
 
 def _check_int(name, v, lo):
@@ -106,8 +117,8 @@ def build(args):
     if args.coarse_substeps is not None:
         _check_int("coarse-substeps", args.coarse_substeps, 0)
     for name in ("hydraulic-noise", *_SENSOR_OPTIONS):
-        _check_nonneg(name, getattr(args, name.replace("-", "_")))
-    given = [n for n in _SENSOR_OPTIONS if getattr(args, n.replace("-", "_")) is not None]
+        _check_nonneg(name, _opt(args, name))
+    given = [n for n in _SENSOR_OPTIONS if _opt(args, n) is not None]
     if args.ideal_sensors and given:
         raise ValueError(f"--ideal-sensors turns every sensor error off; it cannot be combined "
                          f"with {', '.join('--' + n for n in given)}")
@@ -132,22 +143,12 @@ def build(args):
     if args.ideal_sensors:
         sensors = SensorConfig.ideal()
     else:
-        sensors = SensorConfig.default()
-        if args.torque_noise is not None:
-            sensors = sensors.replace(torque_noise=args.torque_noise)
-        if args.ahrs_noise_deg is not None:
-            sensors = sensors.replace(ahrs_noise=math.radians(args.ahrs_noise_deg))
-        if args.load_noise is not None:
-            sensors = sensors.replace(load_noise=args.load_noise)
-        if args.encoder_counts is not None:
-            if args.encoder_counts != round(args.encoder_counts):
-                raise ValueError(f"--encoder-counts: expected a whole number of counts per "
-                                 f"revolution, got {args.encoder_counts}")
-            sensors = sensors.replace(encoder_counts=args.encoder_counts)
-        if args.torque_gain_error is not None:
-            sensors = sensors.replace(torque_gain_error=args.torque_gain_error)
-        if args.ahrs_bias_walk_deg is not None:
-            sensors = sensors.replace(ahrs_bias_walk=math.radians(args.ahrs_bias_walk_deg))
+        if args.encoder_counts is not None and args.encoder_counts != round(args.encoder_counts):
+            raise ValueError(f"--encoder-counts: expected a whole number of counts per "
+                             f"revolution, got {args.encoder_counts}")
+        sensors = SensorConfig.default().replace(
+            **{field: conv(_opt(args, n)) for n, (field, conv) in _SENSOR_OPTIONS.items()
+               if _opt(args, n) is not None})
     controller = default_collector(profile)
     # n_steps_of raises if the period does not hold a whole number of samples
     from ctrl.simulate import n_steps_of
@@ -183,7 +184,7 @@ def _argv_of(args) -> list[str]:
     if args.ideal_sensors:
         out.append("--ideal-sensors")
     for name in (*_SENSOR_OPTIONS, "hydraulic-noise"):
-        v = getattr(args, name.replace("-", "_"))
+        v = _opt(args, name)
         if v is not None:
             out += [f"--{name}", repr(float(v))]
     out += ["--out", "DIR"]
