@@ -57,7 +57,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--true-params", type=Path, default=None,
                    help="hipsim.params/1 JSON of the true rig (default: calibrated rig)")
     p.add_argument("--ideal-sensors", action="store_true",
-                   help="no sensor noise, quantisation, gain error or drift")
+                   help="no sensor noise, quantisation, gain error or drift (not with the "
+                        "sensor options below)")
     p.add_argument("--torque-noise", type=float, default=None,
                    help="measured-torque noise std [N m] (default 0.005)")
     p.add_argument("--ahrs-noise-deg", type=float, default=None,
