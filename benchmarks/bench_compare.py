@@ -2,14 +2,14 @@
 
 Target: under 30 s after compilation for every variant plus 100 re-runs of variant (b),
 ``--cycles`` cycles after the 0.2 s warm-up each. Prints, in one process: the first call
-(compile + run) and the second (run only) of ``experiments.compare.run_comparison`` per
-stage, and a baseline: one closed-loop run of variant (b) through ``ctrl.simulate.simulate``
+(compile + run) and the second (run only) of ``ctrl.compare.comparison.run_comparison`` per
+stage, and a baseline: one closed-loop run of variant (b) through ``ctrl.rig.closed_loop.simulate``
 (its own compile), timed, times the number of runs the comparison makes (the cost of running
 them one by one), against the batched comparison. Checks before reporting: the second call
 reproduces the first, and the baseline run matches variant (b) of the comparison.
 
 Parameters: ``--params`` (an identification export with covariance, read by
-``ident.export.load_fit``, whose record's ``sample_params(n, key)`` gives the draws), or by
+``ident.fit.export.load_fit``, whose record's ``sample_params(n, key)`` gives the draws), or by
 default a stand-in: the true rig with its Stribeck term zeroed, and draws from a diagonal
 covariance of the size identification reports (relative std: screw Coulomb 1 %, slider mass
 1 %, screw inertia 2 %, screw viscous, slider Coulomb and slider viscous 5 %). Run:
@@ -28,11 +28,11 @@ import jax.numpy as jnp
 import numpy as np
 
 import ident
-from ctrl.gains import design_gains
-from ctrl.sensors import SensorConfig
-from ctrl.simulate import n_steps_of, simulate
-from ctrl.true_rig import default_plant_config, default_true_params
-from experiments import compare as X
+from ctrl.compare import comparison as X
+from ctrl.control.gains import design_gains
+from ctrl.rig.closed_loop import n_steps_of, simulate
+from ctrl.rig.sensors import SensorConfig
+from ctrl.rig.true_rig import default_plant_config, default_true_params
 
 STAND_IN_REL_STD = {"screw_coulomb": 0.01, "slider_mass": 0.01, "screw_inertia": 0.02,
                     "screw_viscous": 0.05, "slider_coulomb": 0.05, "slider_viscous": 0.05}
@@ -79,7 +79,7 @@ def main(argv=None):
         identified, draws = stand_in(args.samples, args.seed)
         src = "stand-in (true rig, Stribeck zeroed; diagonal covariance)"
     else:
-        from experiments.cmd_compare import load_identified, parameter_draws
+        from experiments.cli.cmd_compare import load_identified, parameter_draws
 
         identified, record = load_identified(args.params)
         draws, why = parameter_draws(record, args.samples, args.seed, params=identified)
@@ -117,7 +117,7 @@ def main(argv=None):
         print("  " + s)
 
     if not args.no_baseline:
-        from ctrl.controllers import augmented_friction
+        from ctrl.control.controllers import augmented_friction
 
         ctl = augmented_friction(identified, design)
         n = n_steps_of(profile, args.cycles) + 200

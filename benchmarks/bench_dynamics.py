@@ -3,7 +3,7 @@
 In one process, for N = 1e3 ... 1e6 samples of the ISO 14242-1 cycle (every friction law
 active): samples/s of a full numpy implementation of the same model (written here, checked
 to agree with the library to 1e-10 relative before any timing), samples/s of
-``jax.jit(ident.dynamics.torque)`` and of ``jax.jit(ident.dynamics.inverse_dynamics_core)``
+``jax.jit(ident.model.dynamics.torque)`` and of ``jax.jit(ident.model.dynamics.inverse_dynamics_core)``
 (all parts), their ratio to numpy, and the JIT compile time. float64 throughout. The
 machine is shared: each figure is the best of several repeats, and the load average is
 printed. Run:
@@ -16,13 +16,13 @@ cores; numpy runs one thread (its elementwise kernels are single-threaded).
 What the library's hot path does, and why (XLA:CPU, jax 0.10, float64; found by reading
 ``jax.jit(f).lower(...).compile().as_text()`` and the LLVM IR of ``--xla_dump_to``):
 
-- Component form (every scalar an (N,) array, ``ident.linalg3.tcross``/``tdot``) instead of
+- Component form (every scalar an (N,) array, ``ident.core.linalg3.tcross``/``tdot``) instead of
   (..., 3, 3) intermediates: the old array form compiled to ~60 loop fusions, ~4e5 samples/s.
 - XLA:CPU has no multi-output fusion and duplicates every "cheap" producer into each
   consumer loop; it counts float64 sin/cos as cheap although they cost ~5 ns CPU each, so
-  the rotation was recomputed in dozens of loops. ``ident.linalg3.sincos`` (fdlibm
+  the rotation was recomputed in dozens of loops. ``ident.core.linalg3.sincos`` (fdlibm
   kernels, vectorisable: 1.8 ns CPU per pair against 10 ns for jnp.sin + jnp.cos) replaces
-  them, and ``ident.linalg3.fuse_outputs`` (the identity as one variadic reduce) makes XLA
+  them, and ``ident.core.linalg3.fuse_outputs`` (the identity as one variadic reduce) makes XLA
   compute several values in one loop and write each once: the torque is 4 loops (sin/cos;
   sqrt and 1/e_z per leg; the dynamics; the (N, 3) output).
 - An expensive op (divide, sqrt, tanh, exp) read by several consumers splits the loop
@@ -35,7 +35,7 @@ What the library's hot path does, and why (XLA:CPU, jax 0.10, float64; found by 
   it stays scalar (runtime alias checks), so ``inverse_dynamics_core`` (30 outputs) is
   ~6x slower per sample than ``torque`` (3 outputs); splitting it into loops of <= 5
   outputs recomputes the shared kinematics and gains nothing.
-- Reverse mode: parameters enter as ``ident.linalg3.broadcast_constants`` (free forward;
+- Reverse mode: parameters enter as ``ident.core.linalg3.broadcast_constants`` (free forward;
   the transpose materialises all per-sample cotangents in one loop), else the backward pass
   is recomputed inside every parameter's batch sum (5x larger program).
 - Chunking the batch with ``lax.map`` for cache locality was 3x slower (the loop body
@@ -55,7 +55,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import ident
-from ident.dynamics import inverse_dynamics_core, torque
+from ident.model.dynamics import inverse_dynamics_core, torque
 
 # --- numpy baseline: the model of ident.dynamics in (N, 3) / (N, 3, 3) arrays -------------
 
@@ -207,7 +207,7 @@ def main(argv=None) -> int:
     err = float(np.abs(got - ref).max() / np.abs(ref).max())
     print(f"numpy baseline vs library: max |diff| / max |tau| = {err:.1e} (must be < 1e-10)")
     if not err < 1e-10:
-        raise SystemExit("numpy baseline disagrees with ident.dynamics.torque")
+        raise SystemExit("numpy baseline disagrees with ident.model.dynamics.torque")
 
     print("samples/s from the best wall time; 'cpu ns' = process CPU time (both threads) per "
           "sample; 'x np' = wall-time ratio to numpy")

@@ -7,9 +7,9 @@ in the model structure plus 5 mN m white noise, fitted with the default spec (14
 parameters). Timed, after one warm-up call each (compilation excluded), in this process:
 
 - ``identify(data, "ls")`` and ``identify(data, "lm")``: the whole driver, regressor by
-  autodiff included (lm iterates on the QR-compressed rows, see ``ident.fit_nonlinear``);
+  autodiff included (lm iterates on the QR-compressed rows, see ``ident.fit.nonlinear``);
 - ``scipy.optimize.least_squares`` (method "trf", the default, and "lm") on **the same
-  residual function** ``ident.fit_nonlinear.residual`` with path "regressor" (the (3N,) weighted
+  residual function** ``ident.fit.nonlinear.residual`` with path "regressor" (the (3N,) weighted
   torque errors, same exp-parametrised variables, same start as our lm) and its Jacobian, both
   jitted jax functions called from scipy (``np.asarray`` of the results: scipy gets float64
   numpy arrays, exactly what it would get from a hand-written numpy model, but faster). The
@@ -32,10 +32,10 @@ import numpy as np
 import scipy.optimize
 
 import ident
-from ident import fit_nonlinear as fnl
-from ident.fit import identify
-from ident.ident_data import IdentData
-from ident.regressor import (
+from ident.fit import nonlinear as fnl
+from ident.fit.data import IdentData
+from ident.fit.driver import identify
+from ident.model.regressor import (
     coordinate_scales,
     default_spec,
     linear_coords,
@@ -45,9 +45,9 @@ from ident.regressor import (
 
 
 def _data(n: int, seed: int = 0) -> IdentData:
-    from ctrl.true_rig import default_true_params
-    from experiments.identify_run import mapped_truth
-    from ident.dynamics import torque
+    from ctrl.rig.true_rig import default_true_params
+    from experiments.cli.identify_run import mapped_truth
+    from ident.model.dynamics import torque
 
     spec = default_spec()
     true = mapped_truth(default_true_params(), spec).replace(screw_stribeck=np.zeros(3))
@@ -71,7 +71,7 @@ def _best(fn, repeats):
 def _scipy_problem(data: IdentData, fit_ls):
     """The (3N,) residual of our lm (path "regressor") and its Jacobian, for scipy.
 
-    Built exactly as ``ident.fit._fit_iterative`` builds lm's problem (same weights 1/sigma_i
+    Built exactly as ``ident.fit.driver._fit_iterative`` builds lm's problem (same weights 1/sigma_i
     from the OLS fit, same exp variables, same start), only with the uncompressed rows.
     """
     nominal = ident.default_params()

@@ -2,7 +2,7 @@
 
 Both run in this process on the same ISO 14242-1 samples (N = 1e3 .. 1e6, gait angles at N
 random times of the cycle). The numpy baseline below is written from the equations (paper
-eqs. 2-5, ``docs/conventions.md``), independently of ``ident.kinematics``; it is checked
+eqs. 2-5, ``docs/conventions.md``), independently of ``ident.model.leg_kinematics``; it is checked
 against the library (max abs difference < 1e-12 in SI units) before timing. JAX compile time
 is excluded from the throughput and reported separately (for the full ``KinematicsResult``);
 every JAX timing ends with ``block_until_ready``. A second JAX column jits a wrapper that
@@ -21,9 +21,7 @@ import jax
 import numpy as np
 
 import ident
-from ident.params import Params
-
-jax.config.update("jax_enable_x64", True)
+from ident.model.params import Params
 
 
 def numpy_kinematics(params: Params, q, qd, qdd):

@@ -6,8 +6,8 @@ time) of
 - one run, with the default adaptive sub-stepping and, as the baseline, with every period
   at the fine sub-step count (the integration before adaptive sub-stepping);
 - a batch of seeds: ``jax.vmap`` on one device (baseline), and
-  :func:`ctrl.simulate.simulate_batch`, which splits the batch across the CPU cores shown as
-  devices (:mod:`ctrl.parallel`; this script shows one device per core, ``--devices``);
+  :func:`ctrl.rig.closed_loop.simulate_batch`, which splits the batch across the CPU cores shown as
+  devices (:mod:`ctrl.rig.parallel`; this script shows one device per core, ``--devices``);
 - the cost of one step split into its parts, from the two single runs: the time per
   evaluation of the plant's dynamics (a calm period costs 4 x coarse_substeps evaluations,
   a period near a reversal 4 x substeps) and the rest of the step (sensors, controller,
@@ -19,7 +19,7 @@ time) of
   off: not a configuration to log with, only the ceiling of the scheme's speed).
 
 Then the same single run and split batch in a child process with XLA:CPU's small-loop
-hoisting off (``HIPSIM_XLA_SMALL_LOOP_BYTES=0``, see ``ident.xla_options``), the baseline of
+hoisting off (``HIPSIM_XLA_SMALL_LOOP_BYTES=0``, see ``ident.core.xla_options``), the baseline of
 that option: XLA reads its options once per process, so this one baseline cannot run in
 the same process. Its results are compared with this process's before the ratio is printed.
 
@@ -79,9 +79,9 @@ def _workload(args):
     import jax
 
     import ident
-    from ctrl.sensors import SensorConfig
-    from ctrl.simulate import n_steps_of, simulate, simulate_batch
-    from ctrl.true_rig import default_collector, default_plant_config
+    from ctrl.rig.closed_loop import n_steps_of, simulate, simulate_batch
+    from ctrl.rig.sensors import SensorConfig
+    from ctrl.rig.true_rig import default_collector, default_plant_config
 
     prof = ident.iso14242_walking()
     cfg, ctl, sens = default_plant_config(), default_collector(prof), SensorConfig.default()
@@ -102,7 +102,7 @@ def _workload(args):
 
 def main(argv=None):
     args = _args(argv)
-    from experiments.host import ENV_DEVICES, configure_host_devices
+    from ident.core.runtime import ENV_DEVICES, configure_host_devices
 
     if args.devices is not None:
         os.environ[ENV_DEVICES] = str(args.devices)
@@ -115,9 +115,9 @@ def main(argv=None):
     import jax
     import numpy as np
 
-    from ctrl.plant import plant_substeps
-    from ctrl.simulate import simulate
-    from ident.xla_options import ENV_SMALL_LOOPS, SMALL_LOOP_OPTION
+    from ctrl.rig.closed_loop import simulate
+    from ctrl.rig.plant import plant_substeps
+    from ident.core.xla_options import ENV_SMALL_LOOPS, SMALL_LOOP_OPTION
 
     def timed(fn):
         return _timed(fn, args.repeats)
@@ -223,7 +223,7 @@ def _substep_floor(cfg, res, dt, repeats):
     import jax.numpy as jnp
     from jax import lax
 
-    from ctrl.plant import plant_integrate
+    from ctrl.rig.plant import plant_integrate
 
     @jax.jit
     def run(q, qd, z, tau, load):

@@ -1,63 +1,38 @@
-"""hipsim.ctrl: the simulated rig, sensors, controllers, gain design and closed-loop simulation.
+"""hipsim.ctrl: the simulated rig, controllers, gain design, closed-loop simulation, comparison.
 
-Builds on the model in ``ident``; never imported by it. Modules: ``types`` (Measurement,
-Reference, Controller), ``plant`` and ``sensors`` (the simulated rig), ``true_rig`` (its
-calibrated default parameters), ``collect`` (the data-collection PD), ``estimators`` (online
-rate estimation), ``controllers`` (PD, augmented PD, computed torque), ``gains``
-(python-control design), ``simulate`` (closed loop in ``lax.scan``), ``metrics``.
+Builds on ``ident``, never imported by it. Sub-packages, each importing only those before it:
+``rig``, ``control``, ``compare``.
 """
 
-import jax
-
-import ident  # noqa: F401  (before any computation: hipsim's XLA options, ident.xla_options)
-
-jax.config.update("jax_enable_x64", True)
-
-from ctrl.controllers import (  # noqa: E402
-    augmented_friction,
-    augmented_oracle,
-    augmented_pd,
-    augmented_rigid,
-    computed_torque_friction,
-    computed_torque_oracle,
-    computed_torque_rigid,
-    controller_bank,
-    plain_pd,
-    plain_workspace_pd,
+import ident  # noqa: F401  (hipsim's JAX settings before anything computes)
+from ctrl.compare.metrics import TrackingMetrics as TrackingMetrics
+from ctrl.compare.metrics import metrics_from_sim as metrics_from_sim
+from ctrl.compare.metrics import tracking_metrics as tracking_metrics
+from ctrl.control.controllers import augmented_friction as augmented_friction
+from ctrl.control.controllers import augmented_oracle as augmented_oracle
+from ctrl.control.controllers import augmented_pd as augmented_pd
+from ctrl.control.controllers import augmented_rigid as augmented_rigid
+from ctrl.control.controllers import computed_torque_friction as computed_torque_friction
+from ctrl.control.controllers import computed_torque_oracle as computed_torque_oracle
+from ctrl.control.controllers import computed_torque_rigid as computed_torque_rigid
+from ctrl.control.controllers import controller_bank as controller_bank
+from ctrl.control.controllers import plain_pd as plain_pd
+from ctrl.control.controllers import plain_workspace_pd as plain_workspace_pd
+from ctrl.control.gains import GainDesign as GainDesign
+from ctrl.control.gains import design_gains as design_gains
+from ctrl.rig.closed_loop import SimResult as SimResult
+from ctrl.rig.closed_loop import simulate as simulate
+from ctrl.rig.closed_loop import simulate_batch as simulate_batch
+from ctrl.rig.closed_loop import to_runlog as to_runlog
+from ctrl.rig.plant import (
+    PlantConfig as PlantConfig,
 )
-from ctrl.gains import GainDesign, design_gains  # noqa: E402
-from ctrl.metrics import TrackingMetrics, metrics_from_sim, tracking_metrics  # noqa: E402
-from ctrl.plant import PlantConfig  # noqa: E402
-from ctrl.sensors import SensorConfig  # noqa: E402
-from ctrl.simulate import SimResult, simulate, simulate_batch, to_runlog  # noqa: E402
-from ctrl.true_rig import default_plant_config, default_true_params  # noqa: E402
-from ctrl.types import Controller, Measurement, Reference  # noqa: E402
-
-__all__ = [
-    "Controller",
-    "GainDesign",
-    "Measurement",
-    "PlantConfig",
-    "Reference",
-    "SensorConfig",
-    "SimResult",
-    "TrackingMetrics",
-    "augmented_friction",
-    "augmented_oracle",
-    "augmented_pd",
-    "augmented_rigid",
-    "computed_torque_friction",
-    "computed_torque_oracle",
-    "computed_torque_rigid",
-    "controller_bank",
-    "default_plant_config",
-    "default_true_params",
-    "design_gains",
-    "metrics_from_sim",
-    "plain_pd",
-    "plain_workspace_pd",
-    "simulate",
-    "simulate_batch",
-    "to_runlog",
-    "tracking_metrics",
-]
+from ctrl.rig.sensors import (
+    SensorConfig as SensorConfig,
+)
+from ctrl.rig.true_rig import default_collector as default_collector
+from ctrl.rig.true_rig import default_plant_config as default_plant_config
+from ctrl.rig.true_rig import default_true_params as default_true_params
+from ctrl.rig.types import Controller as Controller
+from ctrl.rig.types import Measurement as Measurement
+from ctrl.rig.types import Reference as Reference

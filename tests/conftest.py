@@ -5,12 +5,10 @@ import os
 import jax
 import pytest
 
-import ident  # before any test computes: hipsim's XLA options (ident.xla_options)
+import ident  # before any test computes: hipsim's JAX settings (ident.core.runtime)
 
 # the hipsim commands called in-process keep no compilation cache (tests are hermetic)
 os.environ.setdefault("HIPSIM_COMPILE_CACHE", "off")
-
-jax.config.update("jax_enable_x64", True)
 
 
 @pytest.fixture

@@ -35,5 +35,5 @@ def test_package_respects_the_layering(package):
 
 def test_the_check_sees_imports(tmp_path):
     f = tmp_path / "m.py"
-    f.write_text("def g():\n    from ctrl.plant import PlantConfig\n    import experiments.cli\n")
+    f.write_text("def g():\n    from ctrl.rig.plant import PlantConfig\n    import experiments.cli\n")
     assert _imported_packages(f) == {"ctrl", "experiments"}

@@ -1,0 +1,189 @@
+"""The data-collection controller: a joint-space PD on the screw angles.
+
+The rig's drives track the screw angles of the reference's inverse kinematics,
+theta_ref = 2 pi L_1(q_ref) / p and theta-dot_ref = (2 pi / p) J G qd_ref, with
+
+    tau = kp (theta_ref - theta) + kd (theta-dot_ref - v),
+
+per screw, where theta is the encoder reading and v the screw rate estimated from encoder
+differences through a first-order low-pass filter,
+v_k = alpha v_(k-1) + (1 - alpha) (theta_k - theta_(k-1)) / dt, alpha = exp(-2 pi f_v dt).
+The controller never sees the true state. It is a :class:`ctrl.rig.types.Controller`; the full
+controller family (feedforward, friction compensation) comes with the control issue.
+
+Gains (:func:`design_gains`): for each screw the reflected inertia I_i (diagonal of the mass
+matrix in screw coordinates, M_theta = J_theta^-T M J_theta^-1 with J_theta = (2 pi / p) J G,
+averaged over the profile) sets kp = I_i w^2 and kd = 2 zeta I_i w with w = 2 pi f_bw: a
+second-order loop of bandwidth f_bw and damping zeta on the rigid inertia. The defaults
+(20 Hz, zeta = 0.9, velocity filter 200 Hz) leave phase margin for the 1-sample delay, the
+zero-order hold and the filter (about 2.3 ms of lag, 17 deg at 20 Hz).
+
+The controller objects compare equal when their gains and parameters are equal, so a second
+simulation with an equal controller reuses the compiled program (jit static argument).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ctrl.rig.types import Controller, Measurement, Reference
+from ident.core.linalg3 import inv3, matmul
+from ident.model.dynamics import mass_matrix
+from ident.model.leg_kinematics import jacobian_q
+from ident.model.params import FIELD_DOCS, Params
+from ident.model.profiles import Profile
+from ident.model.transmission import lead_per_radian, screw_state
+
+__all__ = ["CollectState", "collect_pd", "collect_pd_info", "design_gains", "reflected_inertia"]
+
+
+class CollectState(NamedTuple):
+    """State of the data-collection PD.
+
+    Attributes:
+        theta_prev: (3,) [rad] encoder reading of the previous sample.
+        vel: (3,) [rad/s] filtered screw-rate estimate.
+    """
+
+    theta_prev: jax.Array
+    vel: jax.Array
+
+
+def reflected_inertia(params: Params, q):
+    """Diagonal of the mass matrix in screw coordinates (..., 3) [kg m^2] at poses q (..., 3).
+
+    M_theta = J_theta^-T M(q) J_theta^-1 with J_theta = (2 pi / p) J G (includes the screw,
+    slider, lever and platform inertia reflected to each motor).
+    """
+    M = mass_matrix(params, q)
+    Jinv = inv3(jacobian_q(params, q)) * lead_per_radian(params)
+    Mt = matmul(jnp.swapaxes(Jinv, -1, -2), matmul(M, Jinv))
+    return jnp.diagonal(Mt, axis1=-2, axis2=-1)
+
+
+def design_gains(params: Params, profile: Profile, bandwidth_hz: float = 20.0,
+                 damping: float = 0.9, n_samples: int = 100):
+    """PD gains per screw from the mean reflected inertia over one cycle (host function).
+
+    Args:
+        params: the nominal parameters the controller designer knows.
+        profile: the motion profile.
+        bandwidth_hz: [Hz] closed-loop bandwidth f_bw (> 0).
+        damping: [1] damping ratio zeta (> 0).
+        n_samples: poses sampled over one cycle.
+
+    Returns:
+        (kp (3,) [N m/rad], kd (3,) [N m s/rad]) as numpy arrays.
+    """
+    if not (bandwidth_hz > 0 and damping > 0):
+        raise ValueError(f"design_gains: bandwidth_hz and damping must be > 0, got "
+                         f"{bandwidth_hz}, {damping}")
+    q, _, _ = profile.angles(profile.sample(n_samples))
+    inertia = np.asarray(jax.jit(reflected_inertia)(params, q)).mean(axis=0)
+    w = 2 * np.pi * bandwidth_hz
+    return inertia * w**2, 2 * damping * inertia * w
+
+
+def _freeze(params: Params) -> tuple:
+    return tuple((k, tuple(np.asarray(getattr(params, k), dtype=np.float64).ravel().tolist()))
+                 for k in FIELD_DOCS) + (params.conv,)
+
+
+def _thaw(frozen: tuple) -> Params:
+    *leaves, conv = frozen
+    vals = {k: jnp.asarray(v, dtype=jnp.float64).reshape(FIELD_DOCS[k][1]) for k, v in leaves}
+    return Params(**vals, conv=conv)
+
+
+@dataclass(frozen=True)
+class _CollectPD:
+    """Value-hashable implementation (see :func:`collect_pd`)."""
+
+    kp: tuple
+    kd: tuple
+    alpha: float
+    dt: float
+    frozen_params: tuple
+
+    def _reference(self, ref: Reference):
+        th, thd = screw_state(_thaw(self.frozen_params), ref.q, ref.qd)
+        return th, thd
+
+    def init(self, ref0: Reference, meas0: Measurement) -> CollectState:
+        _, thd = self._reference(ref0)
+        return CollectState(theta_prev=jnp.asarray(meas0.theta), vel=thd)
+
+    def update(self, state: CollectState, t, meas: Measurement, ref: Reference):
+        th_ref, thd_ref = self._reference(ref)
+        raw = (meas.theta - state.theta_prev) / self.dt
+        vel = self.alpha * state.vel + (1.0 - self.alpha) * raw
+        tau = jnp.asarray(self.kp) * (th_ref - meas.theta) + jnp.asarray(self.kd) * (
+            thd_ref - vel)
+        return tau, CollectState(theta_prev=meas.theta, vel=vel)
+
+
+@dataclass(frozen=True)
+class _Init:
+    """``Controller.init`` as a value-comparable callable (bound methods compare by id)."""
+
+    pd: _CollectPD
+
+    def __call__(self, ref0, meas0):
+        return self.pd.init(ref0, meas0)
+
+
+@dataclass(frozen=True)
+class _Update:
+    """``Controller.update`` as a value-comparable callable."""
+
+    pd: _CollectPD
+
+    def __call__(self, state, t, meas, ref):
+        return self.pd.update(state, t, meas, ref)
+
+
+def collect_pd(params: Params, kp, kd, velocity_cutoff_hz: float = 200.0,
+               control_rate_hz: float = 1000.0) -> Controller:
+    """The joint-space PD on the screw angles (module docstring) as a Controller.
+
+    Args:
+        params: nominal parameters for the inverse kinematics of the reference.
+        kp: (3,) [N m/rad] proportional gains per screw (>= 0).
+        kd: (3,) [N m s/rad] derivative gains per screw (>= 0).
+        velocity_cutoff_hz: [Hz] cutoff f_v of the velocity filter (> 0).
+        control_rate_hz: [Hz] control rate (the filter's and difference's sample rate).
+
+    Returns:
+        :class:`ctrl.rig.types.Controller` named ``"collect-pd"``; the initial rate estimate is
+        the reference's screw rate (the rig is already running the cycle).
+    """
+    kp = np.broadcast_to(np.asarray(kp, dtype=np.float64), (3,))
+    kd = np.broadcast_to(np.asarray(kd, dtype=np.float64), (3,))
+    if (kp < 0).any() or (kd < 0).any() or not np.isfinite(np.r_[kp, kd]).all():
+        raise ValueError(f"collect_pd: gains must be finite and >= 0, got kp={kp}, kd={kd}")
+    if not (velocity_cutoff_hz > 0 and control_rate_hz > 0):
+        raise ValueError("collect_pd: velocity_cutoff_hz and control_rate_hz must be > 0")
+    dt = 1.0 / float(control_rate_hz)
+    alpha = float(np.exp(-2 * np.pi * velocity_cutoff_hz * dt))
+    impl = _CollectPD(kp=tuple(kp.tolist()), kd=tuple(kd.tolist()), alpha=alpha, dt=dt,
+                      frozen_params=_freeze(params))
+    return Controller(init=_Init(impl), update=_Update(impl), name="collect-pd")
+
+
+def collect_pd_info(controller: Controller) -> dict:
+    """Gains and filter of a :func:`collect_pd` controller as plain JSON values.
+
+    Raises:
+        TypeError: ``controller`` was not made by :func:`collect_pd`.
+    """
+    if not isinstance(controller.update, _Update):
+        raise TypeError(f"collect_pd_info: {controller.name!r} is not a collect_pd controller")
+    pd = controller.update.pd
+    return {"name": controller.name, "kind": "joint-space PD on screw angles",
+            "kp_Nm_per_rad": list(pd.kp), "kd_Nms_per_rad": list(pd.kd),
+            "velocity_filter_alpha": pd.alpha, "control_period_s": pd.dt}

@@ -1,0 +1,71 @@
+"""Batches of closed-loop runs split across the CPU cores.
+
+A closed-loop run is a sequential ``lax.scan`` of small operations: one run keeps one core
+busy, and ``vmap`` over a batch (seeds, parameter draws, controller variants) widens each
+operation but still runs on one core. XLA's CPU client shows the machine as one device
+unless it is told to show several (``--xla_force_host_platform_device_count``, read once,
+before JAX starts); with several, :func:`batch_map` gives each device (each core) its own
+slice of the batch, under ``shard_map``, and the slices run in parallel.
+
+:func:`ident.core.runtime.configure_host_devices` sets that flag (one device per core) when
+called before JAX starts; ``benchmarks/bench_sim.py`` does. The ``hipsim`` commands leave
+XLA's single device alone: their batches (6 variants, 100 draws of a few cycles) run in
+about a second once compiled, and a program split over two devices takes about twice as
+long to compile (measured with ``benchmarks/bench_compare.py``: 45 s against 25 s), so
+there the split loses. Set ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` for long
+batches; with one device :func:`batch_map` is exactly ``vmap``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, PartitionSpec
+
+__all__ = ["batch_map"]
+
+def _shard_map(f, mesh, spec):
+    """``shard_map`` without the replication check (the closed loop's carries vary per lane)."""
+    try:
+        from jax import shard_map
+    except ImportError:  # JAX < 0.7
+        from jax.experimental.shard_map import shard_map
+
+        return shard_map(f, mesh=mesh, in_specs=spec, out_specs=spec, check_rep=False)
+    return shard_map(f, mesh=mesh, in_specs=spec, out_specs=spec, check_vma=False)
+
+
+def batch_map(fn: Callable, *args, devices=None):
+    """``jax.vmap(fn)(*args)`` with the batch split across devices (traceable, jit-able).
+
+    Args:
+        fn: function of one batch element of each argument; returns any pytree.
+        *args: pytrees whose leaves share the leading (batch) axis B.
+        devices: the devices to split over (default: all local devices); with one device,
+            or B = 1, this is plain ``vmap``.
+
+    Returns:
+        The stacked results, leading axis B, the same values as ``vmap`` (each device runs
+        the same per-element arithmetic on its slice; a batch that does not divide evenly
+        is padded with copies of its last element, whose results are dropped).
+    """
+    devs = list(jax.local_devices() if devices is None else devices)
+    leaves = jax.tree.leaves(args)
+    if not leaves:
+        raise ValueError("batch_map: no batched argument")
+    b = int(np.shape(leaves[0])[0])
+    if len(devs) == 1 or b == 1:
+        return jax.vmap(fn)(*args)
+    n = min(len(devs), b)
+    pad = (-b) % n
+    if pad:
+        args = jax.tree.map(
+            lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)], axis=0), args)
+    mesh = Mesh(np.array(devs[:n]), ("batch",))
+    spec = PartitionSpec("batch")
+    mapped = _shard_map(lambda *a: jax.vmap(fn)(*a), mesh, spec)
+    out = mapped(*args)
+    return jax.tree.map(lambda x: x[:b], out) if pad else out

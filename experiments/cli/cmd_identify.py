@@ -1,0 +1,142 @@
+"""``hipsim identify``: identify a log, validate, and write a run directory.
+
+    hipsim identify DATASET --method wls [--method lm ...] --out RUN_DIR [--force]
+                    [--derivatives butter|kalman] [--cutoff-hz auto|HZ] [--holdout-cycles 2]
+                    [--no-validation-profile] [--model default|stribeck]
+                    [--prior-rel-std R] [--min-screw-speed 10] [--reversal-guard-ms 0]
+                    [--no-torque-gains]
+
+DATASET is a log (``log.csv``/``log.parquet``, or a directory holding exactly one ``log``
+table, e.g. the output of ``hipsim generate``). RUN_DIR gets ``params.json`` (the first
+method's export, for ``hipsim compare --params``), ``fit_<method>.json``, ``report.md``,
+``validation.png`` and ``config.json`` (:func:`experiments.cli.identify_run.write_identify_run`).
+Exit status 0 when ``params.json`` was written, 1 when the first fit could not be exported
+(NONPHYSICAL: the run directory is still written and ``report.md`` says why), 2 on bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+NAME = "identify"
+HELP = "identify the model parameters from a log and write params, report and plots"
+
+
+def _cutoff(text: str):
+    if text == "auto":
+        return "auto"
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"expected 'auto' or a number [Hz], got {text!r}") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"expected a positive cutoff [Hz], got {text!r}")
+    return v
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("dataset", type=Path, help="log table, its stem, or a directory with log.*")
+    p.add_argument("--method", action="append", choices=("ls", "wls", "lm", "adam"),
+                   help="identification method; repeat for several (default wls; the first "
+                        "is exported as params.json)")
+    p.add_argument("--out", required=True, type=Path, help="run directory to write")
+    p.add_argument("--force", action="store_true",
+                   help="replace an existing run directory of an earlier hipsim identify")
+    p.add_argument("--derivatives", choices=("butter", "kalman"), default="butter",
+                   help="derivative estimator (default %(default)s)")
+    p.add_argument("--cutoff-hz", type=_cutoff, default="auto",
+                   help="smoothing cutoff [Hz], or 'auto': chosen by cross-validating the "
+                        "torque prediction over alternate cycles (default %(default)s)")
+    p.add_argument("--holdout-cycles", type=int, default=2,
+                   help="last cycles held out for validation (default %(default)s)")
+    p.add_argument("--no-validation-profile", action="store_true",
+                   help="skip the simulated sinusoid-profile validation run")
+    p.add_argument("--validation-profile", default="sinusoid",
+                   help="profile of the validation run (default %(default)s)")
+    p.add_argument("--model", choices=("default", "stribeck"), default="default",
+                   help="fitted structure (default %(default)s; stribeck adds the screw "
+                        "Stribeck excess)")
+    p.add_argument("--prior-rel-std", type=float, default=None,
+                   help="Gaussian prior on the base parameters, relative std (default none)")
+    p.add_argument("--min-screw-speed", type=float, default=10.0,
+                   help="fit only samples with every |screw rate| above this [rad/s]; the "
+                        "reversals, where the plant sticks and the Stribeck excess lives, are "
+                        "left out (default %(default)s; 0: all)")
+    p.add_argument("--reversal-guard-ms", type=float, default=0.0,
+                   help="with --min-screw-speed, also leave out the samples this close to a "
+                        "slower one [ms]: the derivative filter smears a reversal's "
+                        "acceleration step over a few of its time constants (default "
+                        "%(default)s: none; 10-20 ms removes that bias on low-noise data)")
+    p.add_argument("--no-torque-gains", action="store_true",
+                   help="do not rescale the three measured torques to a consistent "
+                        "calibration before fitting (ident.torque_gain)")
+    p.add_argument("--torque-calibration-std", type=float, default=0.01,
+                   help="per-motor std of the torque-constant calibration [1]; its common "
+                        "part (/ sqrt 3) goes into the intervals (default %(default)s)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _log_path(ds: Path) -> Path:
+    if ds.is_dir():
+        found = [ds / n for n in ("log.csv", "log.parquet") if (ds / n).exists()]
+        if len(found) != 1:
+            raise FileNotFoundError(f"{ds}: expected exactly one of log.csv, log.parquet in "
+                                    f"this directory, found {len(found)}")
+        return found[0]
+    return ds
+
+
+def run(args) -> int:
+    from experiments.cli.identify_run import identify_dataset, write_identify_run
+
+    methods = tuple(args.method or ["wls"])
+    log_path = _log_path(Path(args.dataset))
+    from ident.workflow.cutoff import CUTOFF_CANDIDATES
+
+    n_stages = (3 + len(methods) + 2
+                + (len(CUTOFF_CANDIDATES) + 1 if args.cutoff_hz == "auto" else 0)
+                + (0 if args.no_torque_gains else 1))
+    bar = None
+    if not args.no_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_stages, desc="hipsim identify", unit="stage", file=sys.stderr)
+
+    def progress(label: str) -> None:
+        if bar is not None:
+            bar.set_postfix_str(label)
+            bar.update(1)
+
+    from experiments.cli.identify_run import check_run_dir
+
+    check_run_dir(Path(args.out), args.force)  # fail before the (long) fit
+    try:
+        res = identify_dataset(
+            log_path, methods=methods, derivatives=args.derivatives, cutoff_hz=args.cutoff_hz,
+            holdout_cycles=args.holdout_cycles,
+            validation_profile=None if args.no_validation_profile else args.validation_profile,
+            progress=progress, model=args.model, prior_rel_std=args.prior_rel_std,
+            min_screw_speed=args.min_screw_speed, torque_gains=not args.no_torque_gains,
+            reversal_guard_s=args.reversal_guard_ms / 1000.0,
+            torque_calibration_std=args.torque_calibration_std)
+    finally:
+        if bar is not None:
+            bar.close()
+    status = write_identify_run(res, args.out, force=args.force)
+    for m in methods:
+        print(res.fits[m].summary_table())
+        for v in res.validation[m]:
+            print(f"validation {v.name} ({m}): NRMS "
+                  + ", ".join(f"{100 * x:.2f} %" for x in v.nrms)
+                  + "; away from reversals " + ", ".join(f"{100 * x:.2f} %"
+                                                          for x in v.nrms_moving))
+        print()
+    print(f"wrote {args.out}/ (report.md, validation.png, config.json, fit_*.json)")
+    if status.get("params") is not None:
+        print(f"hipsim identify: params.json NOT written: {status['params']}", file=sys.stderr)
+        return 1
+    print(f"params: {args.out}/params.json")
+    return 0

@@ -1,0 +1,313 @@
+"""Periodic motion profiles: gait angles (FE, AA, IER) and axial load over a cycle.
+
+A :class:`Profile` is a JAX pytree. Angles are a Fourier series
+theta(t) = a0 + sum_k a_k cos(2 pi k t / T) + b_k sin(2 pi k t / T), fitted by least
+squares to tabulated samples, so rates and accelerations are analytic. The load is the
+periodic piecewise-linear interpolation of its samples (exact at the samples and never
+overshooting the floor, which a truncated Fourier series of the double-peak curve would),
+with its derivative piecewise constant.
+
+CSV format (``datasets/iso14242_walking.csv``): columns ``phase`` (0..1, strictly
+increasing; a duplicate end point at phase 1 equal to phase 0 is allowed and dropped), the
+three angles as ``fe_deg, aa_deg, ier_deg`` (or ``fe_rad, aa_rad, ier_rad``) and
+``load_n`` [N]. Any sampling is accepted.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ident.model.data import dataset_path
+
+__all__ = [
+    "Profile",
+    "ProfileError",
+    "load_profile_csv",
+    "fit_profile",
+    "iso14242_walking",
+    "sinusoid_profile",
+    "builtin_profile",
+    "BUILTIN_PROFILES",
+]
+
+
+class ProfileError(ValueError):
+    """A profile file or table is malformed (the message names file, column and row)."""
+
+
+@dataclass(frozen=True)
+class Profile:
+    """Periodic gait-angle and load trajectory.
+
+    Attributes:
+        a0: (3,) [rad] mean of FE, AA, IER.
+        a: (3, K) [rad] cosine coefficients of harmonics 1..K.
+        b: (3, K) [rad] sine coefficients of harmonics 1..K.
+        load_phase: (M,) [1] phases of the load samples in [0, 1), increasing.
+        load_values: (M,) [N] axial load samples.
+        period: [s] cycle period (static).
+        name: profile name (static).
+    """
+
+    a0: jax.Array
+    a: jax.Array
+    b: jax.Array
+    load_phase: jax.Array
+    load_values: jax.Array
+    period: float = 1.0
+    name: str = "profile"
+
+    @property
+    def n_harmonics(self) -> int:
+        return int(self.a.shape[-1])
+
+    def angles(self, t):
+        """Gait angles, rates, accelerations at times t (...,) [s] -> three (..., 3) arrays."""
+        t = jnp.asarray(t, dtype=jnp.float64)
+        k = jnp.arange(1, self.n_harmonics + 1, dtype=jnp.float64)
+        w = 2 * jnp.pi * k / self.period  # (K,)
+        ph = t[..., None] * w  # (..., K)
+        c, s = jnp.cos(ph), jnp.sin(ph)
+        q = self.a0 + jnp.einsum("...k,ik->...i", c, self.a) + jnp.einsum(
+            "...k,ik->...i", s, self.b)
+        qd = jnp.einsum("...k,ik->...i", -s * w, self.a) + jnp.einsum(
+            "...k,ik->...i", c * w, self.b)
+        qdd = jnp.einsum("...k,ik->...i", -c * w**2, self.a) + jnp.einsum(
+            "...k,ik->...i", -s * w**2, self.b)
+        return q, qd, qdd
+
+    def load(self, t):
+        """Axial load [N] at times t (...,) [s]: periodic linear interpolation."""
+        t = jnp.asarray(t, dtype=jnp.float64)
+        phase = jnp.mod(t / self.period, 1.0)
+        xp = jnp.concatenate([self.load_phase, self.load_phase[:1] + 1.0])
+        fp = jnp.concatenate([self.load_values, self.load_values[:1]])
+        return jnp.interp(phase, xp, fp)
+
+    def load_rate(self, t):
+        """d(load)/dt [N/s] at times t (...,) [s] (piecewise constant)."""
+        t = jnp.asarray(t, dtype=jnp.float64)
+        phase = jnp.mod(t / self.period, 1.0)
+        xp = jnp.concatenate([self.load_phase, self.load_phase[:1] + 1.0])
+        fp = jnp.concatenate([self.load_values, self.load_values[:1]])
+        idx = jnp.clip(jnp.searchsorted(xp, phase, side="right") - 1, 0, xp.shape[0] - 2)
+        return (fp[idx + 1] - fp[idx]) / (xp[idx + 1] - xp[idx]) / self.period
+
+    def __call__(self, t):
+        """(q, qd, qdd, load) at times t [s]."""
+        q, qd, qdd = self.angles(t)
+        return q, qd, qdd, self.load(t)
+
+    def sample(self, n: int, cycles: float = 1.0):
+        """Evenly spaced times (n,) [s] over ``cycles`` cycles (end point excluded)."""
+        return jnp.arange(n) * (cycles * self.period / n)
+
+    def with_period(self, period: float) -> Profile:
+        if not period > 0:
+            raise ProfileError(f"period: expected > 0 s, got {period}")
+        return dataclasses.replace(self, period=float(period))
+
+
+jax.tree_util.register_dataclass(
+    Profile, data_fields=["a0", "a", "b", "load_phase", "load_values"],
+    meta_fields=["period", "name"],
+)
+
+
+def fit_profile(phase, angles_rad, load_n, n_harmonics: int = 4, period: float = 1.0,
+                name: str = "profile") -> Profile:
+    """Least-squares Fourier fit of tabulated angles; the load is kept as samples.
+
+    Args:
+        phase: (M,) [1] sample phases in [0, 1), strictly increasing.
+        angles_rad: (M, 3) [rad] FE, AA, IER at those phases.
+        load_n: (M,) [N] axial load.
+        n_harmonics: K, number of harmonics (needs 2K + 1 <= M).
+        period: [s] cycle period.
+    """
+    phase = np.asarray(phase, dtype=np.float64)
+    y = np.asarray(angles_rad, dtype=np.float64)
+    m = phase.shape[0]
+    if n_harmonics < 0 or 2 * n_harmonics + 1 > m:
+        raise ProfileError(
+            f"n_harmonics: {n_harmonics} needs at least {2 * n_harmonics + 1} samples, have {m}"
+        )
+    k = np.arange(1, n_harmonics + 1)
+    ph = 2 * np.pi * phase[:, None] * k
+    basis = np.concatenate([np.ones((m, 1)), np.cos(ph), np.sin(ph)], axis=1)
+    coef, *_ = np.linalg.lstsq(basis, y, rcond=None)
+    K = n_harmonics
+    return Profile(
+        a0=jnp.asarray(coef[0]), a=jnp.asarray(coef[1:K + 1].T), b=jnp.asarray(coef[K + 1:].T),
+        load_phase=jnp.asarray(phase), load_values=jnp.asarray(load_n, dtype=jnp.float64),
+        period=float(period), name=name,
+    )
+
+
+_ANGLE_COLS = ("fe", "aa", "ier")
+# Plausible bounds for hip gait angles: any |angle| above 3 rad cannot be radians of a gait
+# cycle; a whole table of degree angles all below 1 is implausible for a gait cycle.
+_RAD_MAX = 3.2
+_DEG_MIN_SPAN = 1.0
+
+
+def _read_table(path: Path):
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise ProfileError(f"{path}: cannot read ({err.strerror})") from None
+    rows = list(csv.reader(line for line in text.splitlines() if line.strip()))
+    if not rows:
+        raise ProfileError(f"{path}: empty file, expected a header row")
+    return [h.strip() for h in rows[0]], rows[1:]
+
+
+def load_profile_csv(path, n_harmonics: int = 4, period: float = 1.0,
+                     name: str | None = None) -> Profile:
+    """Load a profile CSV (see module docstring) and fit it.
+
+    Raises:
+        ProfileError: naming the file, column and row for missing or unknown columns,
+            non-numeric, NaN or infinite values, non-monotonic phase, a duplicate end point
+            that does not close the cycle, degrees that look like radians (or the reverse),
+            or a negative load.
+    """
+    path = Path(path)
+    header, rows = _read_table(path)
+    unit = None
+    for u in ("deg", "rad"):
+        if all(f"{c}_{u}" in header for c in _ANGLE_COLS):
+            unit = u
+    if unit is None:
+        raise ProfileError(
+            f"{path}: expected columns phase, fe_deg, aa_deg, ier_deg, load_n (or *_rad), "
+            f"got {header}"
+        )
+    need = ["phase", *(f"{c}_{unit}" for c in _ANGLE_COLS), "load_n"]
+    missing = [c for c in need if c not in header]
+    if missing:
+        raise ProfileError(f"{path}: missing column(s) {missing}; have {header}")
+    extra = [c for c in header if c not in need]
+    if extra:
+        raise ProfileError(f"{path}: unknown column(s) {extra}; expected exactly {need}")
+    idx = [header.index(c) for c in need]
+    data = np.empty((len(rows), len(need)))
+    for r, row in enumerate(rows):
+        if len(row) != len(header):
+            raise ProfileError(
+                f"{path}: row {r + 2} has {len(row)} fields, header has {len(header)}")
+        for j, ci in enumerate(idx):
+            try:
+                v = float(row[ci])
+            except ValueError:
+                raise ProfileError(
+                    f"{path}: column {need[j]!r}, row {r + 2}: not a number: {row[ci]!r}"
+                ) from None
+            if not np.isfinite(v):
+                raise ProfileError(f"{path}: column {need[j]!r}, row {r + 2}: value is {v}")
+            data[r, j] = v
+    if data.shape[0] < 3:
+        raise ProfileError(f"{path}: need at least 3 samples, got {data.shape[0]}")
+    phase = data[:, 0]
+    d = np.diff(phase)
+    if (d <= 0).any():
+        r = int(np.argmax(d <= 0)) + 1
+        raise ProfileError(
+            f"{path}: column 'phase', row {r + 2}: phase {phase[r]} does not increase "
+            f"(previous {phase[r - 1]}); phase must be strictly increasing"
+        )
+    if phase[0] < 0 or phase[-1] > 1:
+        raise ProfileError(f"{path}: column 'phase': values must lie in [0, 1], got "
+                           f"{phase[0]}..{phase[-1]}")
+    if np.isclose(phase[-1] - phase[0], 1.0):
+        # duplicate end point: must close the cycle, then dropped
+        if not np.allclose(data[-1, 1:], data[0, 1:], rtol=1e-6, atol=1e-6):
+            raise ProfileError(
+                f"{path}: row {len(rows) + 1}: end point at phase {phase[-1]} duplicates phase "
+                f"{phase[0]} but its values {data[-1, 1:].tolist()} differ from "
+                f"{data[0, 1:].tolist()} (the cycle does not close)"
+            )
+        data = data[:-1]
+        phase = data[:, 0]
+    ang = data[:, 1:4]
+    if unit == "rad":
+        bad = np.abs(ang) > _RAD_MAX
+        if bad.any():
+            r, c = np.argwhere(bad)[0]
+            raise ProfileError(
+                f"{path}: column '{_ANGLE_COLS[c]}_rad', row {r + 2}: {ang[r, c]} is not a "
+                f"plausible angle in radians (|angle| > {_RAD_MAX}); are these degrees?"
+            )
+        ang_rad = ang
+    else:
+        span = ang.max(axis=0) - ang.min(axis=0)
+        if (span < _DEG_MIN_SPAN).all() and np.abs(ang).max() < _DEG_MIN_SPAN:
+            raise ProfileError(
+                f"{path}: columns *_deg: every angle is below {_DEG_MIN_SPAN} deg in magnitude"
+                " (max |angle| "
+                f"{np.abs(ang).max():.3g}); these look like radians: rename to *_rad"
+            )
+        ang_rad = np.deg2rad(ang)
+    load = data[:, 4]
+    if (load < 0).any():
+        r = int(np.argmax(load < 0))
+        raise ProfileError(
+            f"{path}: column 'load_n', row {r + 2}: negative axial load {load[r]} N "
+            "(the hydraulic cylinder only pushes)"
+        )
+    try:
+        return fit_profile(phase - phase[0], ang_rad, load, n_harmonics=n_harmonics,
+                           period=period, name=name or path.stem)
+    except ProfileError as err:
+        raise ProfileError(f"{path}: {err}") from None
+
+
+def iso14242_walking(n_harmonics: int = 4, period: float = 1.0) -> Profile:
+    """The shipped ISO 14242-1 walking profile (``datasets/iso14242_walking.csv``)."""
+    return load_profile_csv(dataset_path("iso14242_walking.csv"), n_harmonics, period,
+                            name="iso14242-walking")
+
+
+def sinusoid_profile(period: float = 1.0, n_load: int = 100) -> Profile:
+    """Pure sinusoids over the ISO ranges: FE -18..25 deg, AA -4..7 deg, IER -10..2 deg.
+
+    FE = 3.5 + 21.5 sin(2 pi t/T), AA = 1.5 + 5.5 cos(2 pi t/T), IER = -4 - 6 sin(4 pi t/T)
+    (IER at twice the frequency, so the three axes are not collinear in time) [deg];
+    load = 1650 - 1350 cos(2 pi t/T) [N] (300..3000 N), sampled at ``n_load`` phases.
+    """
+    deg = np.pi / 180
+    a0 = jnp.asarray([3.5, 1.5, -4.0]) * deg
+    a = jnp.asarray([[0.0, 0.0], [5.5, 0.0], [0.0, 0.0]]) * deg
+    b = jnp.asarray([[21.5, 0.0], [0.0, 0.0], [0.0, -6.0]]) * deg
+    ph = np.arange(n_load) / n_load
+    load = 1650.0 - 1350.0 * np.cos(2 * np.pi * ph)
+    return Profile(a0=a0, a=a, b=b, load_phase=jnp.asarray(ph), load_values=jnp.asarray(load),
+                   period=float(period), name="sinusoid")
+
+
+BUILTIN_PROFILES = {
+    "iso14242-walking": iso14242_walking,
+    "iso14242-walking-swing70n": lambda n_harmonics=4, period=1.0: load_profile_csv(
+        dataset_path("iso14242_walking_leeds_swing70N.csv"), n_harmonics, period,
+        name="iso14242-walking-swing70n"),
+    "sinusoid": lambda n_harmonics=4, period=1.0: sinusoid_profile(period),
+}
+
+
+def builtin_profile(name_or_path: str, n_harmonics: int = 4, period: float = 1.0) -> Profile:
+    """A built-in profile by name (``BUILTIN_PROFILES``) or a user CSV by path."""
+    if name_or_path in BUILTIN_PROFILES:
+        return BUILTIN_PROFILES[name_or_path](n_harmonics=n_harmonics, period=period)
+    p = Path(name_or_path)
+    if p.suffix.lower() == ".csv" or p.exists():
+        return load_profile_csv(p, n_harmonics, period)
+    raise ProfileError(
+        f"profile {name_or_path!r}: not a built-in ({sorted(BUILTIN_PROFILES)}) nor a CSV file"
+    )

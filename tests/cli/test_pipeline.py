@@ -1,0 +1,117 @@
+"""``hipsim pipeline``: end to end on a tiny config, and its configuration checks.
+
+The end-to-end run is the expensive test of the suite (~1-2 min, nearly all JIT compilation
+of the closed loops); it runs the real stages on a 3-cycle log so that the wiring, the run
+directory and the report are checked, not the accuracy (benchmarks and studies do that).
+"""
+
+import json
+import math
+
+import pytest
+
+from experiments import cli
+from experiments.cli.config import ConfigError, load_config, preflight
+
+TINY = """
+[generate]
+cycles = 3
+
+[identify]
+methods = ["wls"]
+holdout_cycles = 1
+
+[control]
+cycles = 1
+uncertainty_samples = 3
+
+[export]
+feedforward_points = 20
+"""
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    d = tmp_path_factory.mktemp("pipeline")
+    cfg = d / "tiny.toml"
+    cfg.write_text(TINY)
+    assert cli.main(["pipeline", "--config", str(cfg), "--out", str(d / "run")]) == 0
+    return d / "run"
+
+
+def test_pipeline_writes_the_whole_run(run_dir):
+    for rel in ("pipeline.json", "report.md", "feedforward.csv", "data/log.csv",
+                "data/log.json", "identify/params.json", "identify/report.md",
+                "compare/comparison.csv", "compare/comparison.json"):
+        assert (run_dir / rel).is_file(), rel
+    summary = json.loads((run_dir / "pipeline.json").read_text())
+    assert summary["schema"] == "hipsim.pipeline/1"
+    assert summary["config"]["generate"]["cycles"] == 3
+    assert len((run_dir / "feedforward.csv").read_text().splitlines()) == 21  # header + 20
+    assert not list(run_dir.parent.glob(".run.*"))  # no temporary directory left behind
+
+
+def test_report_starts_with_the_headline_and_holds_the_table(run_dir):
+    report = (run_dir / "report.md").read_text()
+    head = report.splitlines()[:8]
+    assert head[0] == "# hipsim pipeline report"
+    assert any("plain-pd / augmented-friction" in ln for ln in head)
+    assert "## Controller comparison" in report
+    for variant in ("plain-pd", "augmented-rigid", "augmented-friction", "augmented-oracle"):
+        assert variant in report
+    rms = json.loads((run_dir / "pipeline.json").read_text())["headline"]["rms_deg"]
+    # identified friction compensation must beat plain PD on the friction-dominated rig
+    assert rms["augmented-friction"] < rms["plain-pd"]
+
+
+def test_existing_run_is_refused_without_force(run_dir, capsys):
+    assert cli.main(["pipeline", "--out", str(run_dir)]) == 2
+    assert "--force" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("text, match", [
+    ("[control]\nbogus = 1\n", "unknown key 'bogus'"),
+    ("[nonsense]\n", "unknown table"),
+    ("[control]\ndamping = -0.5\n", "damping"),
+    ("[control]\nbandwidth_hz = -20.0\n", "bandwidth_hz"),
+    ("[generate]\ncycles = 0\n", "cycles"),
+    ("[identify]\nmethods = ['magic']\n", "unknown method"),
+    ("[generate]\ncycles = 'many'\n", "expected an integer"),
+    ("[identify]\ncutoff_hz = 'fast'\n", "expected a number \\[Hz\\] or \"auto\""),
+    ("[identify]\ncutoff_hz = -5.0\n", "cutoff_hz"),
+    ("[identify]\ntorque_calibration_std = 1.5\n", "torque_calibration_std"),
+    ("[identify]\nreversal_guard_s = -0.01\n", "reversal_guard_s"),
+    ("[identify]\nreversal_guard_s = nan\n", "reversal_guard_s"),
+])
+def test_bad_config_fails_with_a_clear_message(tmp_path, text, match):
+    """Each bad value is named (file, table, key) before anything runs."""
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    with pytest.raises(ConfigError, match=match):
+        load_config(f)
+
+
+def test_profile_outside_the_workspace_fails_before_simulation(tmp_path, capsys):
+    prof = tmp_path / "wild.csv"
+    rows = ["phase,fe_deg,aa_deg,ier_deg,load_n"]
+    for k in range(20):  # IER sweeps 64..84 deg: eq. 2 has no real solution on leg 3
+        ier = 74.0 + 10.0 * math.sin(2 * math.pi * k / 20)
+        rows.append(f"{k / 20:.2f},20.0,-10.0,{ier:.4f},1000.0")
+    prof.write_text("\n".join(rows) + "\n")
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(f'[control]\nprofile = "{prof}"\n')
+    with pytest.raises(ConfigError, match="workspace"):
+        preflight(load_config(cfg), str(cfg))
+    out = tmp_path / "run"
+    assert cli.main(["pipeline", "--config", str(cfg), "--out", str(out)]) == 2
+    assert "workspace" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_cutoff_auto_and_number_both_load(tmp_path):
+    f = tmp_path / "c.toml"
+    f.write_text("[identify]\ncutoff_hz = 80\n")
+    assert load_config(f).identify.cutoff_hz == 80.0
+    f.write_text('[identify]\ncutoff_hz = "auto"\ntorque_gains = false\n')
+    cfg = load_config(f)
+    assert cfg.identify.cutoff_hz == "auto" and cfg.identify.torque_gains is False
