@@ -1,18 +1,8 @@
-"""Speed of the whole controller comparison (issue 6) with a 100-sample uncertainty batch.
+"""Speed of the whole controller comparison with an uncertainty batch of parameter draws.
 
-Target: under 30 s after compilation for every variant plus 100 re-runs of variant (b),
-``--cycles`` cycles after the 0.2 s warm-up each. Prints, in one process: the first call
-(compile + run) and the second (run only) of ``ctrl.compare.comparison.run_comparison`` per
-stage, and a baseline: one closed-loop run of variant (b) through ``ctrl.rig.closed_loop.simulate``
-(its own compile), timed, times the number of runs the comparison makes (the cost of running
-them one by one), against the batched comparison. Checks before reporting: the second call
-reproduces the first, and the baseline run matches variant (b) of the comparison.
-
-Parameters: ``--params`` (an identification export with covariance, read by
-``ident.fit.export.load_fit``, whose record's ``sample_params(n, key)`` gives the draws), or by
-default a stand-in: the true rig with its Stribeck term zeroed, and draws from a diagonal
-covariance of the size identification reports (relative std: screw Coulomb 1 %, slider mass
-1 %, screw inertia 2 %, screw viscous, slider Coulomb and slider viscous 5 %). Run:
+Times the first (compile + run) and second (run only) call of ``ctrl.compare.run_comparison``
+per stage against one-by-one closed-loop runs, after checking that both agree; the
+parameters come from ``--params`` (a fit export) or a stand-in with a diagonal covariance.
 
     python benchmarks/bench_compare.py [--cycles 3] [--samples 100] [--params FILE]
 """
@@ -27,8 +17,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import ctrl.compare as X
 import ident
-from ctrl.compare import comparison as X
+from ctrl.compare.variants import IDENTIFIED, PLATFORM
 from ctrl.control.gains import design_gains
 from ctrl.rig.closed_loop import n_steps_of, simulate
 from ctrl.rig.sensors import SensorConfig
@@ -79,7 +70,7 @@ def main(argv=None):
         identified, draws = stand_in(args.samples, args.seed)
         src = "stand-in (true rig, Stribeck zeroed; diagonal covariance)"
     else:
-        from experiments.cli.cmd_compare import load_identified, parameter_draws
+        from ctrl.compare import load_identified, parameter_draws
 
         identified, record = load_identified(args.params)
         draws, why = parameter_draws(record, args.samples, args.seed, params=identified)
@@ -131,7 +122,7 @@ def main(argv=None):
         res, tb2 = _timed(one)
         e = np.asarray(res.ref.q - res.q)[200:]
         rms_b = float(np.rad2deg(np.sqrt(np.mean(np.sum(e**2, -1)))))
-        ref_b = float(r2.metrics[X.IDENTIFIED].rms_norm_deg[X.PLATFORM])
+        ref_b = float(r2.metrics[IDENTIFIED].rms_norm_deg[PLATFORM])
         # the same closed loop unbatched: only rounding differs (see tests/test_compare.py)
         assert abs(rms_b / ref_b - 1) < 1e-6, (rms_b, ref_b)
         runs = n_var + args.samples

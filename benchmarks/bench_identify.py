@@ -6,8 +6,9 @@ Data: N samples of the ISO 14242-1 profile (exact motion), torque of the calibra
 in the model structure plus 5 mN m white noise, fitted with the default spec (14 base
 parameters). Timed, after one warm-up call each (compilation excluded), in this process:
 
-- ``identify(data, "ls")`` and ``identify(data, "lm")``: the whole driver, regressor by
-  autodiff included (lm iterates on the QR-compressed rows, see ``ident.fit.nonlinear``);
+- ``identify(data, LeastSquares())`` and ``identify(data, LevenbergMarquardt())``: the whole
+  driver, regressor by autodiff included (lm iterates on the QR-compressed rows, see
+  ``ident.fit.nonlinear``);
 - ``scipy.optimize.least_squares`` (method "trf", the default, and "lm") on **the same
   residual function** ``ident.fit.nonlinear.residual`` with path "regressor" (the (3N,) weighted
   torque errors, same exp-parametrised variables, same start as our lm) and its Jacobian, both
@@ -35,6 +36,7 @@ import ident
 from ident.fit import nonlinear as fnl
 from ident.fit.data import IdentData
 from ident.fit.driver import identify
+from ident.fit.solvers import LeastSquares, LevenbergMarquardt
 from ident.model.regressor import (
     coordinate_scales,
     default_spec,
@@ -46,8 +48,8 @@ from ident.model.regressor import (
 
 def _data(n: int, seed: int = 0) -> IdentData:
     from ctrl.rig.true_rig import default_true_params
-    from experiments.cli.identify_run import mapped_truth
     from ident.model.dynamics import torque
+    from ident.workflow.identify_run import mapped_truth
 
     spec = default_spec()
     true = mapped_truth(default_true_params(), spec).replace(screw_stribeck=np.zeros(3))
@@ -102,10 +104,11 @@ def main(argv=None) -> int:
     data = _data(args.samples)
     print(f"N = {args.samples} samples, {jax.devices()[0].platform}")
     nominal = ident.default_params()
-    ls = identify(data, "ls", nominal=nominal)  # warm-up (compiles)
-    identify(data, "lm", nominal=nominal)
-    ls, t_ls = _best(lambda: identify(data, "ls", nominal=nominal), args.repeats)
-    lm, t_lm = _best(lambda: identify(data, "lm", nominal=nominal), args.repeats)
+    ls = identify(data, LeastSquares(), nominal=nominal)  # warm-up (compiles)
+    identify(data, LevenbergMarquardt(), nominal=nominal)
+    ls, t_ls = _best(lambda: identify(data, LeastSquares(), nominal=nominal), args.repeats)
+    lm, t_lm = _best(lambda: identify(data, LevenbergMarquardt(), nominal=nominal),
+                     args.repeats)
     print(f"ours  ls : {t_ls:7.3f} s   ({ls.code.name})")
     print(f"ours  lm : {t_lm:7.3f} s   ({lm.code.name}, {lm.iterations} iterations)")
     fun, jac, u0, struct, prob = _scipy_problem(data, ls)

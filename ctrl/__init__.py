@@ -5,9 +5,22 @@ Builds on ``ident``, never imported by it. Sub-packages, each importing only tho
 """
 
 import ident  # noqa: F401  (hipsim's JAX settings before anything computes)
+from ctrl.compare.comparison import ComparisonResult as ComparisonResult
+from ctrl.compare.comparison import UncertaintySpread as UncertaintySpread
+from ctrl.compare.comparison import run_comparison as run_comparison
+from ctrl.compare.draws import draws_from_covariance as draws_from_covariance
+from ctrl.compare.draws import draws_from_fit as draws_from_fit
+from ctrl.compare.draws import load_identified as load_identified
+from ctrl.compare.draws import parameter_draws as parameter_draws
 from ctrl.compare.metrics import TrackingMetrics as TrackingMetrics
 from ctrl.compare.metrics import metrics_from_sim as metrics_from_sim
 from ctrl.compare.metrics import tracking_metrics as tracking_metrics
+from ctrl.compare.summary import comparison_table as comparison_table
+from ctrl.compare.summary import format_comparison as format_comparison
+from ctrl.compare.summary import headline as headline
+from ctrl.compare.variants import DEFAULT_VARIANTS as DEFAULT_VARIANTS
+from ctrl.compare.variants import TARGETS as TARGETS
+from ctrl.compare.variants import VARIANTS as VARIANTS
 from ctrl.control.controllers import augmented_friction as augmented_friction
 from ctrl.control.controllers import augmented_oracle as augmented_oracle
 from ctrl.control.controllers import augmented_pd as augmented_pd
@@ -24,12 +37,9 @@ from ctrl.rig.closed_loop import SimResult as SimResult
 from ctrl.rig.closed_loop import simulate as simulate
 from ctrl.rig.closed_loop import simulate_batch as simulate_batch
 from ctrl.rig.closed_loop import to_runlog as to_runlog
-from ctrl.rig.plant import (
-    PlantConfig as PlantConfig,
-)
-from ctrl.rig.sensors import (
-    SensorConfig as SensorConfig,
-)
+from ctrl.rig.generate import generate_log as generate_log
+from ctrl.rig.plant import PlantConfig as PlantConfig
+from ctrl.rig.sensors import SensorConfig as SensorConfig
 from ctrl.rig.true_rig import default_collector as default_collector
 from ctrl.rig.true_rig import default_plant_config as default_plant_config
 from ctrl.rig.true_rig import default_true_params as default_true_params

@@ -1,17 +1,7 @@
 """Tracking metrics of a closed-loop run: attitude errors, errors at reversals, torques.
 
-All metrics are pure jnp functions of arrays (jit/vmap-able, e.g. over a batch of runs);
-errors are reported in degrees (an edge quantity, for tables), torques in N m. A window
-``t >= t_start`` excludes the start-up transient.
-
-- RMS and max |error| per platform and gait axis (FE, AA, IER), error = reference - attitude;
-  the RMS of the error vector's norm per platform (one number to compare controllers by).
-- Error at motion reversals: the samples k where the reference rate of that axis changes
-  sign, (qd_ref[k-1] > 0) != (qd_ref[k] > 0); the mean |error| over those samples (NaN, with
-  ``n_reversals`` = 0, where an axis has no reversal in the window). Friction compensation
-  matters most there (Coulomb torque flips sign).
-- Motor torque per screw: RMS and max |tau|, and the time at the actuator limit: samples with
-  |tau| >= (1 - rtol) ``torque_limit``, as a fraction of the window and in seconds.
+Pure jnp functions (jit/vmap-able) over a window ``t >= t_start``; errors in degrees,
+torques in N m. ``docs/controllers.md`` defines each metric.
 """
 
 from __future__ import annotations
@@ -70,7 +60,7 @@ def _check_shapes(t, attitude, ref_q, ref_qd, tau):
 
 def tracking_metrics(t, attitude, ref_q, ref_qd, tau, torque_limit, t_start=0.0,
                      rtol: float = 1e-9) -> TrackingMetrics:
-    """Tracking metrics of one run (see module docstring).
+    """Tracking metrics of one run (docs/controllers.md).
 
     Args:
         t: (N,) [s] sample times, uniformly spaced.

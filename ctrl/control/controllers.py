@@ -1,65 +1,8 @@
-"""Controllers of the rig: small pure pieces and their compositions.
+"""Controllers of the rig: small pure pieces (joint PD, workspace PD, feedforward, computed
+torque) and their compositions (sums, a bank chosen by data, the named variants).
 
-Every controller is a :class:`ctrl.rig.types.Controller` (``init(ref0, meas0) -> state``,
-``update(state, t, meas, ref) -> (tau (3,) [N m], state)``), run at the control rate inside
-the closed-loop ``lax.scan``. Feedback uses only :class:`ctrl.rig.types.Measurement` (encoder
-screw angles, AHRS attitudes, load cell) and the reference. Rates are estimated online by
-the alpha-beta filter of :mod:`ctrl.control.estimators` run on the tracking error e = reference -
-measurement, so the D term acts on the estimated error rate: with perfect tracking it is
-exactly zero. (Filtering the measurement alone and subtracting it from the exact reference
-rate would leave the filter's 0.76 ms lag as a spurious error rate, K_d theta-ddot 0.76 ms,
-that fights even a perfect feedforward.) The feedback path, K_p on the raw error and K_d on
-its filtered rate, is the one the gain design verifies. The error rate starts at 0 (the rig
-starts on its reference; a wrong start is forgotten within ~1/(zeta w_f) ~ 1 ms).
-
-Pieces:
-
-- :func:`joint_pd`: PD on the screw angles, tau = K_p (theta_ref - theta) + K_d
-  (theta-dot_ref - theta-dot_est), with theta_ref = 2 pi L_1(q_ref) / p and theta-dot_ref =
-  J_theta(q_ref) q-dot_ref from the inverse kinematics of the reference (theta-dot_ref -
-  theta-dot_est is the filtered rate of the error).
-- :func:`workspace_pd`: the paper's eq. 15, read as a standard PD: the attitude error of the
-  controlled platform (the paper controls m2, ``platform=1``) from the AHRS, e = q_ref -
-  q_ahrs, and its rate e-dot = q-dot_ref - q-dot_est give a desired generalised force in gait
-  coordinates Q = K_q e + K_qd e-dot [N m per rad of gait angle], mapped to motor torques by
-  virtual power (tau . theta-dot = Q . q-dot): tau = J_theta(q_ahrs)^-T Q. (Eq. 15 as printed,
-  F = J^-1 [K_d omega-dot + K_p omega] with Delta-omega called the attitude error, mixes
-  attitudes and rates and cannot be implemented literally.) With K_q = J_theta0^T K_p
-  J_theta0 (:func:`workspace_gains`), at the design pose tau = K_p J_theta0 e, i.e. the
-  joint PD's gains on the linearised screw-angle error: both have the same bandwidth.
-  Caveat (measured with ``SensorConfig.default()``): the AHRS's 0.05 deg white noise is
-  ~5000 times the encoder quantisation once mapped to screw angles (J_theta ~ 80 rad/rad);
-  at these gains it becomes ~2 N m RMS of motor torque (saturating a 5 N m limit), the P
-  part alone ~0.17 N m. The AHRS suits monitoring or a slow outer loop, not the 20 Hz inner
-  loop, which is why the augmented variants build on the joint PD.
-- :func:`feedforward`: the model torque of the reference, tau = torque(params_model, q_ref,
-  q-dot_ref, q-ddot_ref, load_measured) (load from the load cell), previewed by the delay.
-- :func:`computed_torque`: tau = A(q) (q-ddot_ref + K_d e-dot + K_p e) + b(q, q-dot, load),
-  evaluated as one inverse dynamics call torque(q, q-dot, a, load) (tau is affine in q-ddot).
-  q comes from the encoders by forward kinematics (:func:`ctrl.control.estimators.encoder_pose`,
-  warm-started Newton; the encoders are precise and drift-free, the AHRS is noisy and
-  drifts), e-dot is the filtered rate of e = q_ref - q and q-dot = q-dot_ref - e-dot.
-  K_p = w_n^2, K_d = 2 zeta w_n per gait axis, so the error obeys e-ddot + K_d e-dot +
-  K_p e = 0 with the PD design's bandwidth. The named variants preview q-ddot_ref by
-  (d + 1/2) dt like the feedforward; A and b use the current pose and rate estimates.
-
-Compositions: :func:`summed` (sum of torques; :func:`augmented_pd` = PD + feedforward);
-:func:`controller_bank` (one of several, chosen by data: one compiled loop for a family).
-Named variants, all with the same gains (from a :class:`ctrl.control.gains.GainDesign`), so a
-comparison isolates the model: :func:`plain_pd`, :func:`plain_workspace_pd`,
-:func:`augmented_rigid` (feedforward with every friction field zeroed),
-:func:`augmented_friction` (identified parameters), :func:`augmented_oracle` (the plant's
-true parameters), :func:`computed_torque_rigid`, :func:`computed_torque_friction`,
-:func:`computed_torque_oracle`.
-
-Every piece closes over its parameters and gains with jnp operations only, so building a
-controller inside a traced function makes a closed-loop cost differentiable in them. A
-controller compares equal only to itself (closures): ``ctrl.rig.closed_loop`` compiles once per
-controller object, so build each once and reuse it (or use :func:`controller_bank`).
-
-References:
-    Paper eq. 15 and Figures 5 and 9; Craig, J. J., Introduction to Robotics, ch. 10
-    (computed torque).
+Each is a :class:`ctrl.rig.types.Controller` fed only measurements and the reference; rates
+come from the alpha-beta filter on the tracking error. ``docs/controllers.md`` gives the laws.
 """
 
 from __future__ import annotations
@@ -137,7 +80,7 @@ def workspace_gains(params: Params, gains: JointGains, q0) -> WorkspaceGains:
 
 def joint_pd(params: Params, gains: JointGains, est: AlphaBetaGains,
              name: str = "joint-pd") -> Controller:
-    """PD on the encoder screw angles (see module docstring).
+    """PD on the encoder screw angles (docs/controllers.md).
 
     Args:
         params: geometry used to turn the reference into screw angles.
@@ -160,7 +103,7 @@ def joint_pd(params: Params, gains: JointGains, est: AlphaBetaGains,
 
 def workspace_pd(params: Params, gains: WorkspaceGains, est: AlphaBetaGains,
                  platform: int = 1, name: str = "workspace-pd") -> Controller:
-    """PD on the AHRS attitude of one platform, mapped through J_theta^-T (module docstring).
+    """PD on the AHRS attitude of one platform, mapped through J_theta^-T (docs/controllers.md).
 
     Args:
         params: geometry for the screw Jacobian.
@@ -240,7 +183,7 @@ def feedforward(params_model: Params, lead_time: float = 0.0, dt: float = 1e-3,
 def computed_torque(params_model: Params, gains: AccelGains, est: AlphaBetaGains,
                     lead_time: float = 0.0, dt: float = 1e-3, n_fk_iter: int = 2,
                     name: str = "computed-torque") -> Controller:
-    """Computed-torque control on the encoder pose (see module docstring).
+    """Computed-torque control on the encoder pose (docs/controllers.md).
 
     Args:
         params_model: model (geometry for the forward kinematics; inertia and friction
@@ -299,8 +242,8 @@ def controller_bank(*controllers: Controller, name: str = "bank") -> Controller:
     selects index 0, :func:`select` another. The update is ``lax.switch`` on the index, so
     one compiled closed loop (a jit with the controller as static argument) serves the whole
     family: set the index in the carry, e.g. ``carry._replace(ctrl=select(carry.ctrl, i))``
-    with :func:`ctrl.rig.closed_loop.sim_init` / :func:`ctrl.rig.closed_loop.sim_run`. Under vmap over
-    the index every branch is evaluated (``lax.switch`` becomes a select).
+    with :func:`ctrl.rig.closed_loop.sim_init` / :func:`ctrl.rig.closed_loop.sim_run`. Under
+    vmap over the index every branch is evaluated (``lax.switch`` becomes a select).
 
     Raises:
         ValueError: when given no controller.

@@ -1,47 +1,8 @@
 """Online state estimation from the rig's sensors, as small pure ``init``/``update`` pieces.
 
-Controllers never see the true plant state; what they need beyond the raw measurements is
-estimated here, online, at the control rate:
-
-- :func:`alpha_beta`: a discrete alpha-beta tracking filter (a second-order tracking loop)
-  giving position and rate estimates from a sampled position signal (screw angles from the
-  encoders, or the AHRS attitude). Per sample, with period dt::
-
-      x_pred = x + dt v                      (predict)
-      r      = y_k - x_pred                  (innovation)
-      x      = x_pred + alpha r              (correct)
-      v      = v + (beta / dt) r
-
-  Its error dynamics have the characteristic polynomial z^2 - (2 - alpha - beta) z +
-  (1 - alpha). :func:`alpha_beta_gains` places both roots at z = exp(s dt) for the
-  continuous poles s^2 + 2 zeta w s + w^2 = 0 with w = 2 pi ``bandwidth_hz``, so
-  alpha = 1 - z1 z2 and beta = (1 - z1)(1 - z2).
-
-  *Delay.* The position estimate is type 2 (zero steady-state error on a ramp); the rate
-  estimate is a low-passed derivative (continuous analogue: v = s w^2 / (s^2 + 2 zeta w s +
-  w^2) y). On a constant acceleration a its steady rate error is -a tau with
-  tau = dt (alpha / beta - 1/2): its equivalent delay at low frequency (continuous limit
-  2 zeta / w): 0.76 ms for the default design (200 Hz, zeta 0.7, 1 kHz), 0.78 ms at 40 Hz
-  (the loop crossover), 0.85 ms at 100 Hz, with gain within 0.3 % of 1 up to 40 Hz; see
-  :func:`alpha_beta_response`. (A backward difference lags dt / 2 = 0.5 ms.) The rate
-  estimate uses the current sample (no extra sample of delay); the gain design includes
-  the filter's exact transfer function in the loop.
-
-  *Noise.* White position noise of standard deviation s (encoder quantisation: step /
-  sqrt(12)) gives rate noise of s times :func:`alpha_beta_noise_gain` [1/s]
-  (7.8e2 /s for the default design, against sqrt(2) / dt = 1.4e3 /s for a backward
-  difference, whose noise is moreover white up to the Nyquist rate).
-
-- :func:`encoder_pose`: gait angles from the encoder screw angles by forward kinematics,
-  Newton's method warm-started from the previous estimate with a fixed number of
-  iterations (jit- and grad-friendly; at 1 kHz the pose moves by ~1e-3 rad per sample,
-  so two quadratically convergent steps bring the error from ~1e-3 to ~1e-12 rad).
-
-All pieces are jit/vmap friendly: their state is a NamedTuple of arrays.
-
-References:
-    Kalata, P. R. (1984), The tracking index: a generalized parameter for alpha-beta and
-    alpha-beta-gamma target trackers, IEEE Trans. AES 20(2).
+An alpha-beta tracking filter (position and rate of a sampled signal, with its frequency
+response, delay and noise gain) and the encoder pose by warm-started forward kinematics;
+``docs/controllers.md`` gives the design and its delay and noise.
 """
 
 from __future__ import annotations
@@ -141,7 +102,7 @@ def alpha_beta_gains(bandwidth_hz: float, damping: float = 0.7,
 
 
 def alpha_beta(gains: AlphaBetaGains) -> Estimator:
-    """The alpha-beta tracking filter as an :class:`Estimator` (see module docstring).
+    """The alpha-beta tracking filter as an :class:`Estimator` (docs/controllers.md).
 
     ``init(y0, v0)`` returns the state one sample before the first sample y0, such that
     ``update(state, y0)`` gives exactly (x, v) = (y0, v0) (v0 broadcast to y0's shape);

@@ -1,39 +1,8 @@
 """PD gain design with python-control on the linearised rig (host side, outside jit).
 
-Plant. Near a nominal pose q0 the screw-space dynamics are M_theta theta-ddot = tau (+ slowly
-varying bias), with the reflected inertia M_theta = J_theta^-T M J_theta^-1 = A J_theta^-1
-(A = d tau / d q-ddot, J_theta = d theta / d q; it includes the platforms, levers, sliders
-and screws). At the home pose its diagonal is 157e-6 kg m^2 per screw: screw 54.9e-6 and
-sliders 15.2e-6 (2 m_L (p / 2 pi)^2) make 45 %, the two platforms and levers the rest; the
-off-diagonal terms are 25 % of the diagonal. The design is decoupled SISO per screw on the
-diagonal entry m_i = (M_theta)_ii (the diagonal PD the rig runs); the coupling is then
-checked, not ignored: :attr:`GainDesign.mimo_poles` are the poles of the coupled continuous
-loop M_theta theta-ddot + K_d theta-dot + K_p theta = 0, and :func:`discrete_mimo_poles`
-gives the coupled sampled loop (ZOH, delay, rate filter) at any pose, e.g. over a profile
-(:attr:`GainDesign.mimo_radius_max`).
-
-Design (per screw). Continuous P(s) = 1 / (m s^2), PD C(s) = K_p + K_d s; the gains place the
-closed-loop poles at s = -zeta w_n +- j w_n sqrt(1 - zeta^2) (w_n = 2 pi ``bandwidth_hz``) by
-``control.place`` on the state space (theta, theta-dot), i.e. K_p = m w_n^2, K_d = 2 zeta w_n m.
-Verification on the sampled loop: P_d(z) = ``control.c2d(P, dt, 'zoh')`` (the torque is held
-over each 1 ms period), the computation/actuation delay as an exact z^-d (no Pade
-approximation is needed in discrete time), and the feedback controller as the rig runs it:
-K_p on the raw encoder angle and K_d on the alpha-beta rate estimate, C_d(z) = K_p + K_d H_v(z)
-(:mod:`ctrl.control.estimators`). Loop L(z) = C_d(z) P_d(z) z^-d; gain and phase margins by
-``control.stability_margins`` (polynomial method), closed-loop poles of feedback(L, 1).
-
-Default: 20 Hz, zeta 0.7, rate filter 200 Hz / zeta 0.7, 1 kHz, d = 1 (the plant's default
-delay): K_p = 2.48 N m/rad, K_d = 0.0277 N m s/rad per screw, gain margin 10.5 dB (at 99 Hz),
-phase margin 41 deg (at 32 Hz); the dominant sampled poles are equivalent to 28.8 Hz,
-zeta 0.77. (25 Hz leaves 8.2 dB and 35 deg; the 1 ms delay, the ZOH half sample and the
-filter's 0.8 ms cost ~35 deg at the crossover.) Coupling: at home the coupled continuous
-modes are 16.3, 23.1, 23.1 Hz (eigenvalues of M_theta^-1 diag(M_theta)); over the ISO cycle
-the coupled sampled loop stays stable with max |z| = 0.970 (a 13 Hz, zeta 0.38 mode where
-the common-mode inertia reaches 440e-6 kg m^2, IER near -10 deg).
-
-The same design serves the workspace PD (gains mapped to gait space through J_theta0,
-:func:`ctrl.control.controllers.workspace_gains`) and computed torque (K_p = w_n^2, K_d = 2 zeta w_n
-per gait axis: the same per-axis loop with unit inertia, hence the same margins).
+Decoupled per-screw pole placement on the reflected inertia, verified on the sampled loop
+(ZOH, delay, rate filter) and on the coupled loop over a profile; ``docs/controllers.md``
+gives the plant, the design and its checks.
 """
 
 from __future__ import annotations

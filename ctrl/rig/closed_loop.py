@@ -1,24 +1,8 @@
 """Closed-loop simulation of the rig: plant, sensors and a controller in one ``lax.scan``.
 
-One control sample k (t_k = k / f_s):
-
-1. the reference (q, qd, qdd, load) of the profile at t_k;
-2. the sensors read the plant state at t_k (encoders, AHRS, load cell); the measured torque
-   handed to the controller is the one of the previous period;
-3. the controller computes its command from the measurement and the reference;
-4. the plant saturates and delays the command, integrates over [t_k, t_k+1) with the applied
-   torque and load held, and moves the loading system one period on;
-5. the drive measures the torque applied over the period.
-
-Row k of the result pairs the truth of period k (``q, qd`` at t_k, ``qdd`` at t_k+, the applied
-``tau`` and ``load``: :class:`ctrl.rig.plant.PlantSample`) with the measurements taken at t_k and
-the torque measured over period k. Every random draw of sample k comes from
-``fold_in(key, k)``, so a run does not depend on how it is cut into chunks.
-
-:func:`simulate` is vmappable over keys (``jax.vmap(lambda k: simulate(..., key=k))(keys)``)
-and jit-friendly with ``chunk_steps=None``. With ``chunk_steps`` set it runs a Python loop of
-equal-length chunks (the last one padded and cut), so runs of any length share one compiled
-program; that is the mode of the CLI (progress per chunk).
+Row k pairs the truth of control period k with the measurements taken at its start; every
+draw of sample k comes from ``fold_in(key, k)``, so chunking does not change a run.
+``docs/true-rig.md`` gives the order of one sample and the chunked mode.
 """
 
 from __future__ import annotations

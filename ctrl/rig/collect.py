@@ -1,25 +1,7 @@
 """The data-collection controller: a joint-space PD on the screw angles.
 
-The rig's drives track the screw angles of the reference's inverse kinematics,
-theta_ref = 2 pi L_1(q_ref) / p and theta-dot_ref = (2 pi / p) J G qd_ref, with
-
-    tau = kp (theta_ref - theta) + kd (theta-dot_ref - v),
-
-per screw, where theta is the encoder reading and v the screw rate estimated from encoder
-differences through a first-order low-pass filter,
-v_k = alpha v_(k-1) + (1 - alpha) (theta_k - theta_(k-1)) / dt, alpha = exp(-2 pi f_v dt).
-The controller never sees the true state. It is a :class:`ctrl.rig.types.Controller`; the full
-controller family (feedforward, friction compensation) comes with the control issue.
-
-Gains (:func:`design_gains`): for each screw the reflected inertia I_i (diagonal of the mass
-matrix in screw coordinates, M_theta = J_theta^-T M J_theta^-1 with J_theta = (2 pi / p) J G,
-averaged over the profile) sets kp = I_i w^2 and kd = 2 zeta I_i w with w = 2 pi f_bw: a
-second-order loop of bandwidth f_bw and damping zeta on the rigid inertia. The defaults
-(20 Hz, zeta = 0.9, velocity filter 200 Hz) leave phase margin for the 1-sample delay, the
-zero-order hold and the filter (about 2.3 ms of lag, 17 deg at 20 Hz).
-
-The controller objects compare equal when their gains and parameters are equal, so a second
-simulation with an equal controller reuses the compiled program (jit static argument).
+Tracks the screw angles of the reference's inverse kinematics with a filtered encoder rate;
+:func:`collect_gains` sets the gains from the mean reflected inertia (``docs/true-rig.md``).
 """
 
 from __future__ import annotations
@@ -39,7 +21,7 @@ from ident.model.params import FIELD_DOCS, Params
 from ident.model.profiles import Profile
 from ident.model.transmission import lead_per_radian, screw_state
 
-__all__ = ["CollectState", "collect_pd", "collect_pd_info", "design_gains", "reflected_inertia"]
+__all__ = ["CollectState", "collect_pd", "collect_gains", "collect_pd_info", "reflected_inertia"]
 
 
 class CollectState(NamedTuple):
@@ -66,8 +48,8 @@ def reflected_inertia(params: Params, q):
     return jnp.diagonal(Mt, axis1=-2, axis2=-1)
 
 
-def design_gains(params: Params, profile: Profile, bandwidth_hz: float = 20.0,
-                 damping: float = 0.9, n_samples: int = 100):
+def collect_gains(params: Params, profile: Profile, bandwidth_hz: float = 20.0,
+                  damping: float = 0.9, n_samples: int = 100):
     """PD gains per screw from the mean reflected inertia over one cycle (host function).
 
     Args:
@@ -81,7 +63,7 @@ def design_gains(params: Params, profile: Profile, bandwidth_hz: float = 20.0,
         (kp (3,) [N m/rad], kd (3,) [N m s/rad]) as numpy arrays.
     """
     if not (bandwidth_hz > 0 and damping > 0):
-        raise ValueError(f"design_gains: bandwidth_hz and damping must be > 0, got "
+        raise ValueError(f"collect_gains: bandwidth_hz and damping must be > 0, got "
                          f"{bandwidth_hz}, {damping}")
     q, _, _ = profile.angles(profile.sample(n_samples))
     inertia = np.asarray(jax.jit(reflected_inertia)(params, q)).mean(axis=0)
@@ -149,7 +131,7 @@ class _Update:
 
 def collect_pd(params: Params, kp, kd, velocity_cutoff_hz: float = 200.0,
                control_rate_hz: float = 1000.0) -> Controller:
-    """The joint-space PD on the screw angles (module docstring) as a Controller.
+    """The joint-space PD on the screw angles (docs/true-rig.md) as a Controller.
 
     Args:
         params: nominal parameters for the inverse kinematics of the reference.

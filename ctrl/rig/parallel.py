@@ -1,19 +1,7 @@
 """Batches of closed-loop runs split across the CPU cores.
 
-A closed-loop run is a sequential ``lax.scan`` of small operations: one run keeps one core
-busy, and ``vmap`` over a batch (seeds, parameter draws, controller variants) widens each
-operation but still runs on one core. XLA's CPU client shows the machine as one device
-unless it is told to show several (``--xla_force_host_platform_device_count``, read once,
-before JAX starts); with several, :func:`batch_map` gives each device (each core) its own
-slice of the batch, under ``shard_map``, and the slices run in parallel.
-
-:func:`ident.core.runtime.configure_host_devices` sets that flag (one device per core) when
-called before JAX starts; ``benchmarks/bench_sim.py`` does. The ``hipsim`` commands leave
-XLA's single device alone: their batches (6 variants, 100 draws of a few cycles) run in
-about a second once compiled, and a program split over two devices takes about twice as
-long to compile (measured with ``benchmarks/bench_compare.py``: 45 s against 25 s), so
-there the split loses. Set ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` for long
-batches; with one device :func:`batch_map` is exactly ``vmap``.
+:func:`batch_map` gives each local device its own slice of a batch under ``shard_map`` (with
+one device it is exactly ``vmap``); ``docs/true-rig.md`` says when splitting pays.
 """
 
 from __future__ import annotations

@@ -1,74 +1,8 @@
 """The simulated rig ("plant"): the true machine, integrated at a sub-step of the control period.
 
-The plant is richer than the model that identification fits, as a real rig is:
-
-- **Rigid-body dynamics** of ``ident.model.dynamics`` with its own true :class:`~ident.model.params.Params`
-  (all friction the paper declares: eq. 16 at the hip joints and thrust bearings, spherical
-  and universal joints, sliders, screws).
-- **Friction law** of the drive train (screws and sliders), ``friction_law``:
-
-  - ``"smooth"``: exactly the model's laws with the Params' own smooth-sign widths. With the
-    same Params the plant *is* the model (the consistency tests use this).
-  - ``"stribeck"`` (default of the true rig): Coulomb + Stribeck + viscous at the screws and
-    Coulomb + viscous at the sliders, with the Coulomb sign regularised only as much as the
-    integrator needs: tanh(v / ``sign_width``) on the screw rate, and the same width mapped to
-    slider speed (``sign_width p / 2 pi``) at the sliders. The smooth-sign widths in Params
-    are a modelling choice of the fit (:mod:`ident.model.friction`), not a property of the rig, so
-    this law ignores them. The Stribeck excess is the Params' ``screw_stribeck``; it stands
-    for the breakaway excess of the screw *and* its two sliders together, in screw units
-    (Params has no slider Stribeck field).
-  - ``"lugre"``: the screw's Coulomb/Stribeck/viscous term is replaced by a LuGre model
-    (bristle state z per screw, stiffness ``lugre_sigma0``, damping ``lugre_sigma1``;
-    levels fc = screw_coulomb, fs = fc + screw_stribeck, vs = screw_stribeck_velocity,
-    b = screw_viscous); sliders as in ``"stribeck"``.
-
-- **Actuators**: the command is saturated at +-``torque_limit`` and applied ``delay``
-  control samples later, held constant over each control period (zero-order hold).
-- **Hydraulic loading**: the axial load follows the profile's load curve through a
-  first-order lag (time constant ``hydraulic_tau``) with coloured noise of stationary standard
-  deviation ``hydraulic_noise``, never below zero (the cylinder only pushes). It is updated
-  once per control period (exact discretisation of the lag with the reference held) and held
-  over the period.
-
-Integration (:func:`plant_step`): the state (q, qd) in gait-angle coordinates is advanced by
-classical RK4 (order 4) with n equal sub-steps of the control period, h = dt / n, n chosen
-per period (below);
-within a period torque and load are constant, so the right-hand side is smooth there and
-the method keeps its order (tested). The accelerations come from
-``A(q) qdd = tau - b(q, qd, load)`` with A and b from ``ident.model.dynamics.torque`` (the same
-maths as ``forward_dynamics_core``), from one forward-mode pass (:func:`plant_accel`).
-The sub-step loop is small enough for XLA:CPU to compile as one native function
-(``ident.core.xla_options``), which is what makes a run fast. The LuGre bristle state is
-advanced after each sub-step with the exact solution of its linear ODE at the screw rate of
-the sub-step start,
-z+ = z_ss + (z - z_ss) exp(-a h), a = sigma0 |v| / g(v) (first-order operator splitting;
-the bristle equation itself is stiff, a h reaches 10-100, and the exact update is stable for
-any a h).
-
-Adaptive sub-stepping (:func:`plant_substeps`): the stiffest mode of the linearised plant is
-the regularised screw Coulomb term at a screw passing through zero speed, with rate
-lambda = ((fc + fs) / sign_width) / I_reflected. An eigenvalue analysis of the default true
-rig along the ISO cycle (fc + fs up to 0.375 N m, sign_width 0.25 rad/s, reflected inertia
-at a screw 1.5e-4 kg m^2 at its lightest) gives max |lambda| = 1.1e4 1/s; classical RK4 is
-stable for h lambda < 2.78 on the negative real axis, so at least 4 sub-steps of 1 ms are
-needed there, and ``substeps`` = 6 (h = 167 us) leave a factor 1.5 of margin. A few sign
-widths away from zero speed the slope is gone (tanh'(4) = 1.3e-3), so periods that start
-with every screw faster than ``coarse_speed`` (and the platforms turning, for the eq. 16
-smoothing) take ``coarse_substeps`` = 1: 88 % of the periods of a closed-loop ISO cycle,
-1.6 sub-steps per period on average instead of 6. Against 24 fixed sub-steps over two
-closed-loop cycles the screw angles agree within 1.1e-6 rad (0.02 encoder counts) either
-way, adaptive or 6 fixed (``docs/true-rig.md``; ``tests/test_substeps.py``).
-The eq. 16 friction (width 0.01 rad/s) has |lambda| of order 1e3 1/s.
-
-Logged truth per control sample k (see :class:`PlantSample`): q, qd at t_k (the state at
-the start of the period), the torque applied over [t_k, t_k+1), the load applied over the
-same period, and qdd = the acceleration at t_k+ under that torque and load (the right limit:
-with the zero-order hold the acceleration jumps at every sample). With ``"smooth"`` friction
-and the model's Params, ``inverse_dynamics(q, qd, qdd, load)`` returns the applied torque to
-rounding.
-
-References:
-    C. Canudas de Wit et al., IEEE TAC 40(3), 1995 (LuGre); paper eqs. 7-16.
+Rigid-body dynamics with the true parameters, a drive-train friction law (``"smooth"``,
+``"stribeck"``, ``"lugre"``), saturated and delayed actuators and a hydraulic loading system,
+advanced by RK4 with adaptive sub-steps; ``docs/true-rig.md`` gives the models and why.
 """
 
 from __future__ import annotations
@@ -125,7 +59,7 @@ class PlantConfig:
             when at its start every screw turns at least this fast (see
             :func:`plant_substeps`).
         coarse_omega: () [rad/s] ... and the platforms' angular speed |omega| is at least this.
-        friction_law: ``"smooth"`` | ``"stribeck"`` | ``"lugre"`` (static), see module doc.
+        friction_law: ``"smooth"`` | ``"stribeck"`` | ``"lugre"`` (static), see docs/true-rig.md.
         delay: control delay [samples] >= 0 (static): the command computed at sample k is
             applied over [t_(k+delay), t_(k+delay+1)).
         substeps: RK4 sub-steps per control period >= 1 (static), used near reversals
@@ -186,6 +120,60 @@ class PlantConfig:
             out[f.name] = v if isinstance(v, int | str) else jnp.asarray(v).tolist()
         return out
 
+    @classmethod
+    def from_dict(cls, d, params: Params) -> PlantConfig:
+        """The inverse of :meth:`to_dict` (e.g. a log sidecar's ``extra.plant``).
+
+        Args:
+            d: mapping with every key :meth:`to_dict` writes: ``friction_law`` (str),
+                ``delay``, ``substeps``, ``coarse_substeps`` (int), the others numbers
+                (``lugre_sigma0``, ``lugre_sigma1``: lists of 3 numbers) in SI units.
+            params: the rig's parameters (not part of ``d``).
+
+        Returns:
+            The :class:`PlantConfig` (numeric fields as float64 arrays).
+
+        Raises:
+            ValueError: ``d`` is not a mapping, a key is missing or unknown, or a value has
+                the wrong type or shape (the message names the key).
+        """
+        if not isinstance(d, dict):
+            raise ValueError(f"PlantConfig.from_dict: expected a dict, got {type(d).__name__}")
+        names = [f.name for f in dataclasses.fields(cls) if f.name != "params"]
+        missing = [n for n in names if n not in d]
+        unknown = sorted(str(k) for k in d if k not in names)
+        if missing or unknown:
+            raise ValueError(f"PlantConfig.from_dict: missing key(s) {missing}, unknown key(s) "
+                             f"{unknown}")
+        values = {}
+        for n in names:
+            v = d[n]
+            if n == "friction_law":
+                if not isinstance(v, str):
+                    raise ValueError(f"PlantConfig.from_dict: key 'friction_law': expected a "
+                                     f"string, got {v!r}")
+            elif n in _PLANT_INT_FIELDS:
+                if isinstance(v, bool) or not isinstance(v, int):
+                    raise ValueError(f"PlantConfig.from_dict: key {n!r}: expected an integer, "
+                                     f"got {v!r}")
+            else:
+                shape = _PLANT_SHAPES.get(n, ())
+                what = "a number" if shape == () else f"a list of {shape[0]} numbers"
+                flat = v if isinstance(v, list) else [v]
+                ok = (isinstance(v, list) == bool(shape) and len(flat) == (shape or (1,))[0]
+                      and all(isinstance(x, int | float) and not isinstance(x, bool)
+                              for x in flat))
+                if not ok:
+                    raise ValueError(f"PlantConfig.from_dict: key {n!r}: expected {what}, got "
+                                     f"{v!r}")
+                v = jnp.asarray(v, dtype=jnp.float64)
+            values[n] = v
+        return cls(params=params, **values)
+
+
+_PLANT_INT_FIELDS = ("delay", "substeps", "coarse_substeps")
+_PLANT_SHAPES = {"lugre_sigma0": (3,), "lugre_sigma1": (3,)}
+
 
 jax.tree_util.register_dataclass(
     PlantConfig,
@@ -214,7 +202,7 @@ class PlantState(NamedTuple):
 
 
 class PlantSample(NamedTuple):
-    """The truth of one control period [t_k, t_k+1) (see the module docstring).
+    """The truth of one control period [t_k, t_k+1) (see docs/true-rig.md).
 
     Attributes:
         q, qd: (3,) [rad, rad/s] state at t_k.

@@ -1,26 +1,7 @@
 """Sensor models of the rig: motor encoders, drive-current torque, AHRS, load cell.
 
 Every random draw comes from a JAX PRNG key passed in, so a seed fixes the whole run.
-Defaults (:class:`SensorConfig`) and why:
-
-- **Motor encoders**: 2^17 = 131072 counts per revolution (a 17-bit absolute encoder, the
-  common resolution of mid-range AC servo motors; many newer drives have 20-23 bits, so 17
-  bits is the conservative choice). Quantisation step 2 pi / 2^17 = 4.8e-5 rad of screw
-  angle, i.e. 0.076 um of slider travel with the 10 mm lead; rounding to the nearest count.
-- **Motor torque through the drive current**: white noise of 5 mN m standard deviation
-  (current-loop ripple and ADC noise: about 0.4 % of the 1.27 N m rated torque of a 400 W
-  servo) and a per-motor gain error (torque constant and current-sensor calibration) drawn
-  once per run from N(0, 1 %). 5 mN m is 0.6 % of the paper's 0.85 N m peak.
-- **AHRS on each platform**: white noise 0.05 deg per axis (the static accuracy class of
-  MEMS attitude-heading units) plus a slow bias drift per axis, a random walk of
-  0.03 deg/sqrt(s): the paper limits an experiment to under five minutes because of the
-  AHRS's zero-point drift, and 0.03 deg/sqrt(s) accumulates 0.5 deg (1 sigma) in 300 s. The
-  bias starts at zero (the unit is zeroed before each run). Sampled at the control rate.
-- **Load cell**: white noise of 5 N (0.17 % of the 3000 N peak; a strain-gauge cell of
-  5 kN full scale at 0.1 % accuracy).
-
-``SensorConfig.ideal()`` switches everything off (no quantisation, noise, gain error or
-drift): then the measurements are the plant's truth.
+``docs/true-rig.md`` gives the defaults of :class:`SensorConfig` and why.
 """
 
 from __future__ import annotations
@@ -51,7 +32,7 @@ _DEG = jnp.pi / 180.0
 
 @dataclass(frozen=True)
 class SensorConfig:
-    """Sensor parameters (a pytree of float64 array leaves; see the module docstring).
+    """Sensor parameters (a pytree of float64 array leaves; see docs/true-rig.md).
 
     Attributes:
         encoder_counts: () [counts/rev] motor encoder resolution; 0 = no quantisation.
@@ -74,7 +55,7 @@ class SensorConfig:
 
     @classmethod
     def default(cls) -> SensorConfig:
-        """The documented defaults (module docstring)."""
+        """The documented defaults (docs/true-rig.md)."""
         return cls.make(encoder_counts=2.0**17, torque_noise=5e-3, torque_gain_error=0.01,
                         ahrs_noise=0.05 * _DEG, ahrs_bias_walk=0.03 * _DEG,
                         ahrs_bias0=0.0, load_noise=5.0)
@@ -110,6 +91,35 @@ class SensorConfig:
     def to_dict(self) -> dict[str, float]:
         """Plain floats, keyed by field name (SI)."""
         return {f.name: float(getattr(self, f.name)) for f in dataclasses.fields(self)}
+
+    @classmethod
+    def from_dict(cls, d) -> SensorConfig:
+        """The inverse of :meth:`to_dict` (e.g. a log sidecar's ``extra.sensors``).
+
+        Args:
+            d: mapping of every field name to a number (SI, as :meth:`to_dict` writes).
+
+        Returns:
+            The :class:`SensorConfig` (checked as in :meth:`make`).
+
+        Raises:
+            ValueError: ``d`` is not a mapping, a key is missing or unknown, or a value is
+                not a finite number >= 0 (the message names the key).
+        """
+        if not isinstance(d, dict):
+            raise ValueError(f"SensorConfig.from_dict: expected a dict, got {type(d).__name__}")
+        names = [f.name for f in dataclasses.fields(cls)]
+        missing = [n for n in names if n not in d]
+        unknown = sorted(str(k) for k in d if k not in names)
+        if missing or unknown:
+            raise ValueError(f"SensorConfig.from_dict: missing key(s) {missing}, unknown "
+                             f"key(s) {unknown}")
+        for n in names:
+            v = d[n]
+            if isinstance(v, bool) or not isinstance(v, int | float):
+                raise ValueError(f"SensorConfig.from_dict: key {n!r}: expected a number, got "
+                                 f"{v!r}")
+        return cls.make(**d)
 
 
 jax.tree_util.register_dataclass(

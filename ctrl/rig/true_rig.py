@@ -1,47 +1,8 @@
 """The calibrated default "true" rig: its parameters and plant configuration.
 
-The paper's measured motor-torque maxima over an ISO 14242-1 cycle are 850, 806, 743 N mm;
-eqs. 7-16 with its published parameters give far less (about 300-480 N mm in total). The gap
-is the screw and slider friction the paper declares (eqs. 11, 13) but never quantifies. The
-true rig here carries that friction, with physically plausible values, and a modest
-perturbation of the inertial parameters so that identification has something to find:
-
-======================== ===================== =============================================
-field                    value                 why
-======================== ===================== =============================================
-slider_mass              3.15 kg (+5 %)        U-joint, bolts and cable carrier not in the
-                                               CAD mass
-screw_inertia            57.66e-6 kg m^2 (+5 %) coupling hub on the motor shaft
-platform_inertia         paper x 1.03          fixtures and specimen holder
-platform_mass            20 kg                 the model's assumption (not in the paper)
-screw_coulomb            calibrated, per screw nut preload + support bearings of a ball-screw
-                         (:data:`CALIBRATED`)  module: 0.1-0.4 N m is typical
-screw_viscous            1.0e-3 N m s/rad      grease + seals; 0.17 N m at the 173 rad/s peak
-screw_stribeck           0.06 N m, vs 5 rad/s  breakaway excess of screw + both sliders, in
-                                               screw units (Params has no slider Stribeck)
-slider_coulomb           15 N per screw        two preloaded linear-guide carriages
-slider_viscous           30 N s/m per screw    guide seals; 8 N at 0.27 m/s
-eq. 16, joints           paper values, zero    spherical/universal friction stays zero (in
-                                               screw space it is nearly collinear with the
-                                               slider Coulomb term)
-======================== ===================== =============================================
-
-Plant (:func:`default_plant_config`): ``"stribeck"`` law with a Coulomb sign width of
-0.25 rad/s on the screw rate (0.4 mm/s of slider speed; half the fitted model's 0.5 rad/s),
-6 RK4 sub-steps per 1 ms control period (stability needs at least 4 with this width, see
-:mod:`ctrl.rig.plant`), torque limit 3.8 N m (the peak torque of a 400 W AC servo), one sample
-of control delay, hydraulic lag 15 ms (a proportional-valve loading system of about 10 Hz
-bandwidth) with 20 N of load noise; LuGre option: sigma0 = 240 N m/rad (2 um of presliding
-displacement at the nut, 1.3e-3 rad of screw angle, for 0.3 N m), sigma1 = 0.4 N m s/rad
-(critical damping of the bristle mode with about 1.7e-4 kg m^2 reflected inertia).
-
-Calibration (:func:`calibrate_screw_coulomb`, values in :data:`CALIBRATED`): with everything
-else fixed, the three screw Coulomb torques are adjusted by simulation until the closed-loop
-applied-torque maxima of the second ISO cycle (the first is a warm-up; data-collection PD of
-:mod:`ctrl.rig.collect` at 20 Hz, ideal sensors, seed 0) equal the paper's measured maxima; each
-iteration adds the remaining difference to c_i (the Coulomb term adds one for one at the
-maximum, where the screw turns forward). ``docs/true-rig.md`` records the result and the
-maxima it produces.
+The true rig carries the screw and slider friction the paper declares but never quantifies,
+with the screw Coulomb torques calibrated by simulation to the paper's measured torque
+maxima; ``docs/true-rig.md`` gives every value, why, and the calibration.
 """
 
 from __future__ import annotations
@@ -50,7 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ctrl.rig.collect import collect_pd, design_gains
+from ctrl.rig.collect import collect_gains, collect_pd
 from ctrl.rig.plant import PlantConfig
 from ctrl.rig.sensors import SensorConfig
 from ident.model.params import Params, default_params
@@ -74,7 +35,7 @@ CALIBRATED = {"screw_coulomb": (0.3118, 0.3148, 0.2896)}
 
 
 def default_true_params() -> Params:
-    """The calibrated true rig (table in the module docstring), SI."""
+    """The calibrated true rig (table in docs/true-rig.md), SI."""
     p = default_params()
     return p.replace(
         slider_mass=1.05 * p.slider_mass,
@@ -92,7 +53,7 @@ def default_true_params() -> Params:
 def default_plant_config(params: Params | None = None, friction_law: str = "stribeck",
                          delay: int = 1, substeps: int = 6,
                          coarse_substeps: int | None = None) -> PlantConfig:
-    """The default simulated rig (module docstring) around ``params`` (default: true rig).
+    """The default simulated rig (docs/true-rig.md) around ``params`` (default: true rig).
 
     Sub-stepping is adaptive (:func:`ctrl.rig.plant.plant_substeps`): ``substeps`` near reversals,
     ``coarse_substeps`` (default 1; 0 with ``"lugre"``, which needs ``substeps`` throughout)
@@ -123,7 +84,7 @@ def default_collector(profile: Profile, nominal: Params | None = None,
                       velocity_cutoff_hz: float = 200.0, control_rate_hz: float = 1000.0):
     """The data-collection PD with gains designed on the nominal (paper) parameters."""
     nominal = default_params() if nominal is None else nominal
-    kp, kd = design_gains(nominal, profile, bandwidth_hz, damping)
+    kp, kd = collect_gains(nominal, profile, bandwidth_hz, damping)
     return collect_pd(nominal, kp, kd, velocity_cutoff_hz, control_rate_hz)
 
 

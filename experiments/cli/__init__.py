@@ -1,3 +1,3 @@
 """The ``hipsim`` command line: one ``cmd_<name>`` module per subcommand, over library calls."""
 
-from experiments.cli.main import main as main
+from experiments.cli.app import main as main

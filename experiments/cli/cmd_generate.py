@@ -2,28 +2,21 @@
 
     hipsim generate --profile iso14242-walking --cycles 20 --seed 0 --out DIR
 
-runs the closed loop (true rig of :mod:`ctrl.rig.true_rig`, sensors of :mod:`ctrl.rig.sensors`,
-data-collection PD of :mod:`ctrl.rig.collect`) for ``--warmup-cycles`` + ``--cycles`` cycles in
-chunks of one cycle (a progress bar counts them), drops the warm-up, and writes
-
-- ``DIR/log.csv`` (or ``log.parquet``) + ``DIR/log.json``: the log (:mod:`ident.logs.runlog`), with
-  the true parameters and the plant/sensor configuration in the sidecar;
-- ``DIR/config.json``: the frozen generation configuration (schema ``hipsim.generate/1``).
-
-The same arguments give a bit-identical directory. Everything is written into a temporary
-directory beside DIR and renamed into place; an existing DIR is refused unless ``--force``
-(and even then only an earlier ``hipsim generate`` output or an empty directory is replaced).
+Parses the options into a plant, sensors and profile, calls :func:`ctrl.rig.generate_log`
+and writes ``DIR/log.csv`` (or ``log.parquet``) + ``DIR/log.json`` and ``DIR/config.json``
+(schema ``hipsim.generate/1``), built beside DIR and renamed into place; an existing DIR is
+replaced only with ``--force`` and only if it is an earlier ``hipsim generate`` output.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
 from pathlib import Path
 
-import jax
 import numpy as np
 
 from experiments.cli.rundir import build_run_dir, check_run_dir
@@ -31,6 +24,8 @@ from experiments.cli.rundir import build_run_dir, check_run_dir
 NAME = "generate"
 HELP = "simulate the true rig and write a synthetic identification log"
 SCHEMA = "hipsim.generate/1"
+NOTES = "synthetic log of the simulated true rig (hipsim generate)"
+TRUE_PARAMS_DEFAULT = "ctrl.rig.true_rig.default_true_params()"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -105,9 +100,12 @@ def _check_nonneg(name, v):
 
 
 def build(args):
-    """Resolve the arguments into (profile, plant_cfg, sensor_cfg, controller, config dict)."""
+    """Resolve the arguments into (profile, plant_cfg, sensor_cfg, collector, config dict).
+
+    Raises:
+        ValueError: an option out of range or a bad combination (the message names it).
+    """
     import ident
-    from ctrl.rig.collect import collect_pd_info
     from ctrl.rig.sensors import SensorConfig
     from ctrl.rig.true_rig import default_collector, default_plant_config, default_true_params
 
@@ -131,7 +129,7 @@ def build(args):
         params_src = str(args.true_params)
     else:
         params = default_true_params()
-        params_src = "ctrl.rig.true_rig.default_true_params()"
+        params_src = TRUE_PARAMS_DEFAULT
     try:  # PlantConfig checks how the sub-step counts fit together and with the law
         plant = default_plant_config(params, friction_law=args.friction, delay=args.delay,
                                      substeps=args.substeps,
@@ -150,27 +148,74 @@ def build(args):
         sensors = SensorConfig.default().replace(
             **{field: conv(_opt(args, n)) for n, (field, conv) in _SENSOR_OPTIONS.items()
                if _opt(args, n) is not None})
-    controller = default_collector(profile)
-    # n_steps_of raises if the period does not hold a whole number of samples
-    from ctrl.rig.closed_loop import n_steps_of
+    collector = default_collector(profile)
+    config = run_config(profile=args.profile, period=args.period, cycles=args.cycles,
+                        warmup_cycles=args.warmup_cycles, seed=args.seed, fmt=args.format,
+                        params_source=params_src, plant=plant, sensors=sensors,
+                        ideal_sensors=args.ideal_sensors, collector=collector,
+                        command="hipsim generate " + " ".join(_argv_of(args)))
+    return profile, plant, sensors, collector, config
 
-    n_steps_of(profile, 1)
-    q_ref, _, _ = profile.angles(profile.sample(1000))
-    rep = ident.check_workspace(params, q_ref, what=f"profile {args.profile!r} on the true rig")
-    if not rep.ok:
-        raise ValueError(rep.message)
-    config = {
+
+def run_config(*, profile: str, period: float, cycles: int, warmup_cycles: int, seed: int,
+               fmt: str, params_source: str, plant, sensors, ideal_sensors: bool, collector,
+               command: str) -> dict:
+    """The frozen generation configuration (``config.json``, schema ``hipsim.generate/1``).
+
+    Args:
+        profile: the profile as given (built-in name or CSV path).
+        period: [s] cycle period.
+        cycles, warmup_cycles: logged and dropped cycles.
+        seed: PRNG seed.
+        fmt: table format, ``"csv"`` or ``"parquet"``.
+        params_source: where the true parameters came from (text).
+        plant, sensors: the :class:`~ctrl.rig.plant.PlantConfig` and
+            :class:`~ctrl.rig.sensors.SensorConfig` that run.
+        ideal_sensors: whether the sensors are ideal.
+        collector: the data-collection controller.
+        command: the regenerating command line (:func:`command_line`).
+
+    Returns:
+        Plain-JSON dict.
+    """
+    from ctrl.rig.collect import collect_pd_info
+
+    return {
         "schema": SCHEMA,
-        "profile": args.profile, "period_s": float(args.period), "cycles": int(args.cycles),
-        "warmup_cycles": int(args.warmup_cycles), "seed": int(args.seed),
-        "format": args.format, "control_rate_hz": 1000.0,
-        "true_params_source": params_src,
+        "profile": profile, "period_s": float(period), "cycles": int(cycles),
+        "warmup_cycles": int(warmup_cycles), "seed": int(seed),
+        "format": fmt, "control_rate_hz": 1000.0,
+        "true_params_source": params_source,
         "plant": plant.to_dict(), "sensors": sensors.to_dict(),
-        "ideal_sensors": bool(args.ideal_sensors),
-        "controller": collect_pd_info(controller),
-        "command": "hipsim generate " + " ".join(_argv_of(args)),
+        "ideal_sensors": bool(ideal_sensors),
+        "controller": collect_pd_info(collector),
+        "command": command,
     }
-    return profile, plant, sensors, controller, config
+
+
+def command_line(**options) -> str:
+    """The ``hipsim generate`` command that regenerates a run with these option values.
+
+    Args:
+        **options: option values by their argparse destination (``cycles=3``,
+            ``ideal_sensors=True``, ``true_params=Path(...)``); the others keep their
+            defaults. The output directory is written as ``DIR``.
+
+    Returns:
+        The command line, e.g. ``"hipsim generate --profile iso14242-walking ... --out DIR"``.
+
+    Raises:
+        ValueError: an option name that ``hipsim generate`` does not have.
+    """
+    parser = argparse.ArgumentParser(prog="hipsim generate")
+    add_arguments(parser)
+    args = parser.parse_args(["--out", "DIR"])
+    unknown = sorted(set(options) - set(vars(args)))
+    if unknown:
+        raise ValueError(f"command_line: unknown option(s) {unknown}")
+    for k, v in options.items():
+        setattr(args, k, v)
+    return "hipsim generate " + " ".join(_argv_of(args))
 
 
 def _argv_of(args) -> list[str]:
@@ -196,71 +241,59 @@ def _check_target(out: Path, force: bool) -> None:
     check_run_dir(out, force, "config.json", SCHEMA, "hipsim generate")
 
 
-def _check_run(sim, plant, args) -> None:
-    """Refuse a diverged run (e.g. too few --substeps for the friction's stiffness)."""
-    import ident
+def write_files(folder: Path, log, config: dict, fmt: str) -> None:
+    """Write ``log.<fmt>``, ``log.json`` and ``config.json`` into the existing ``folder``."""
+    from ident.logs.runlog import write_log
 
-    bad = ~np.all(np.isfinite(np.asarray(sim.q)) & np.isfinite(np.asarray(sim.qd)), axis=-1)
-    if bad.any():
-        k = int(np.argmax(bad))
-        raise ValueError(f"the simulation diverged at sample {k} (t = {k / 1000:.3f} s): "
-                         f"non-finite state; increase --substeps (now {args.substeps})")
-    rep = ident.check_workspace(plant.params, np.asarray(sim.q), what="the simulated rig")
-    if not rep.ok:
-        raise ValueError(f"{rep.message}; the run is not usable (unstable control or too "
-                         f"few --substeps, now {args.substeps})")
+    write_log(log, folder / f"log.{fmt}", format=fmt)
+    with open(folder / "config.json", "w", encoding="utf-8", newline="") as f:
+        f.write(json.dumps(config, indent=2, sort_keys=True, allow_nan=False) + "\n")
+
+
+@contextlib.contextmanager
+def cycle_progress(total: int, enabled: bool = True):
+    """A ``progress(done, total)`` callback drawing a bar of cycles on stderr (or nothing)."""
+    bar = None
+    if enabled:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, unit="cycle", desc="hipsim generate", file=sys.stderr)
+
+    def progress(done: int, n: int) -> None:
+        if bar is not None:
+            bar.update(done - bar.n)
+
+    try:
+        yield progress
+    finally:
+        if bar is not None:
+            bar.close()
 
 
 def generate(args, progress: bool = True):
     """Simulate and write the run directory; returns (out path, RunLog)."""
-    from ctrl.rig.closed_loop import n_steps_of, simulate, to_runlog
-    from ident.logs.runlog import write_log
+    from ctrl.rig.generate import generate_log
 
     out = Path(args.out)
     _check_target(out, args.force)
     parent = out.parent if str(out.parent) else Path(".")
     if not parent.is_dir():
         raise FileNotFoundError(f"{parent}: the parent folder of --out does not exist")
-    profile, plant, sensors, controller, config = build(args)
-    total = args.warmup_cycles + args.cycles
-    chunk = n_steps_of(profile, 1)
-
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=total, unit="cycle", desc="hipsim generate", file=sys.stderr)
-
-    def on_chunk(done, n):
-        if bar is not None:
-            bar.update(round(done / chunk) - bar.n)
-
-    try:
-        sim = simulate(plant, controller, profile, total, jax.random.PRNGKey(args.seed),
-                       sensors, chunk_steps=chunk, on_chunk=on_chunk)
-        sim = jax.device_get(sim)
-    finally:
-        if bar is not None:
-            bar.close()
-    _check_run(sim, plant, args)
-    log = to_runlog(sim, profile, seed=int(args.seed), plant_cfg=plant, sensor_cfg=sensors,
-                    controller_name=controller.name, skip_cycles=args.warmup_cycles,
-                    notes="synthetic log of the simulated true rig (hipsim generate)",
-                    extra={"generate": {"schema": SCHEMA, "command": config["command"]}})
-
-    def fill(tmp: Path) -> None:
-        write_log(log, tmp / f"log.{args.format}", format=args.format)
-        with open(tmp / "config.json", "w", encoding="utf-8", newline="") as f:
-            f.write(json.dumps(config, indent=2, sort_keys=True, allow_nan=False) + "\n")
-
-    build_run_dir(out, fill, lambda: _check_target(out, args.force))
-    return out, log, sim
+    profile, plant, sensors, collector, config = build(args)
+    with cycle_progress(args.warmup_cycles + args.cycles, progress) as bar:
+        log = generate_log(plant, sensors, profile, args.cycles, args.seed,
+                           skip_cycles=args.warmup_cycles, collector=collector, progress=bar,
+                           notes=NOTES,
+                           extra={"generate": {"schema": SCHEMA, "command": config["command"]}})
+    build_run_dir(out, lambda tmp: write_files(tmp, log, config, args.format),
+                  lambda: _check_target(out, args.force))
+    return out, log
 
 
 def run(args) -> int:
     from ctrl.rig.true_rig import PAPER_TORQUE_MAX
 
-    out, log, _ = generate(args, progress=not args.no_progress)
+    out, log = generate(args, progress=not args.no_progress)
     tmax = np.asarray(log.tau).max(axis=0) * 1e3
     print(f"wrote {out}/log.{args.format} ({log.n_samples} samples, {args.cycles} cycles, "
           f"seed {args.seed}) and config.json")

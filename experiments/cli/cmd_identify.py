@@ -9,7 +9,7 @@
 DATASET is a log (``log.csv``/``log.parquet``, or a directory holding exactly one ``log``
 table, e.g. the output of ``hipsim generate``). RUN_DIR gets ``params.json`` (the first
 method's export, for ``hipsim compare --params``), ``fit_<method>.json``, ``report.md``,
-``validation.png`` and ``config.json`` (:func:`experiments.cli.identify_run.write_identify_run`).
+``validation.png`` and ``config.json`` (:func:`experiments.cli.identify_report.write_identify_run`).
 Exit status 0 when ``params.json`` was written, 1 when the first fit could not be exported
 (NONPHYSICAL: the run directory is still written and ``report.md`` says why), 2 on bad input.
 """
@@ -89,16 +89,30 @@ def _log_path(ds: Path) -> Path:
     return ds
 
 
+def _prep(args):
+    """The :class:`ident.workflow.prepare.PrepConfig` of the options (checked there)."""
+    from ident.workflow.prepare import PrepConfig
+
+    return PrepConfig(derivatives=args.derivatives, cutoff_hz=args.cutoff_hz,
+                      min_screw_speed=args.min_screw_speed,
+                      reversal_guard_s=args.reversal_guard_ms / 1000.0,
+                      torque_gains=not args.no_torque_gains,
+                      torque_calibration_std=args.torque_calibration_std,
+                      holdout_cycles=args.holdout_cycles)
+
+
 def run(args) -> int:
-    from experiments.cli.identify_run import identify_dataset, write_identify_run
+    from experiments.cli.identify_report import check_run_dir, identify_rig_log, write_identify_run
+    from ident.fit.solvers import solver_from_name
 
     methods = tuple(args.method or ["wls"])
+    solvers = tuple(solver_from_name(m) for m in methods)
+    prep = _prep(args)  # bad values are named before the log is read
     log_path = _log_path(Path(args.dataset))
-    from ident.workflow.cutoff import CUTOFF_CANDIDATES
-
-    n_stages = (3 + len(methods) + 2
-                + (len(CUTOFF_CANDIDATES) + 1 if args.cutoff_hz == "auto" else 0)
-                + (0 if args.no_torque_gains else 1))
+    validation_profile = None if args.no_validation_profile else args.validation_profile
+    n_stages = (3 + len(methods) + 2 + (2 if validation_profile else 0)
+                + (len(prep.cutoff_candidates) + 1 if prep.cutoff_hz == "auto" else 0)
+                + (1 if prep.torque_gains else 0))
     bar = None
     if not args.no_progress:
         from tqdm import tqdm
@@ -110,18 +124,11 @@ def run(args) -> int:
             bar.set_postfix_str(label)
             bar.update(1)
 
-    from experiments.cli.identify_run import check_run_dir
-
     check_run_dir(Path(args.out), args.force)  # fail before the (long) fit
     try:
-        res = identify_dataset(
-            log_path, methods=methods, derivatives=args.derivatives, cutoff_hz=args.cutoff_hz,
-            holdout_cycles=args.holdout_cycles,
-            validation_profile=None if args.no_validation_profile else args.validation_profile,
-            progress=progress, model=args.model, prior_rel_std=args.prior_rel_std,
-            min_screw_speed=args.min_screw_speed, torque_gains=not args.no_torque_gains,
-            reversal_guard_s=args.reversal_guard_ms / 1000.0,
-            torque_calibration_std=args.torque_calibration_std)
+        res = identify_rig_log(log_path, solvers=solvers, prep=prep, model=args.model,
+                               prior_rel_std=args.prior_rel_std,
+                               validation_profile=validation_profile, progress=progress)
     finally:
         if bar is not None:
             bar.close()

@@ -17,8 +17,8 @@ HELP = "the whole story: generate a log, identify, export, compare controllers, 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, default=None,
-                   help="TOML file overriding the defaults (see experiments/config.py; unknown "
-                   "keys are an error)")
+                   help="TOML file overriding the defaults (tables and keys: --print-config; "
+                   "unknown keys are an error)")
     p.add_argument("--out", type=Path, default=Path("hipsim-run"),
                    help="run directory (default ./hipsim-run)")
     p.add_argument("--force", action="store_true",

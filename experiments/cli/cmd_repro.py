@@ -1,13 +1,8 @@
 """``hipsim repro``: the paper's section 5 numbers side by side with the model's.
 
-Computation (:func:`kinematics_curves`, :func:`kinematics_table`), the paper's values
-(:data:`PAPER`), the report builders (:func:`build_report`, :func:`comparison_rows`) and the
-output (:func:`format_text`, :func:`write_plots`) are kept apart so that a later issue can add
-sections (for example a ``"torque_parts_max_Nmm"`` table): register a function in
-:data:`SECTIONS` that returns ``{key: values}`` and put the paper's values for those keys in
-:data:`PAPER`; the JSON, the text table and the comparison pick them up.
-
-All numbers leave this module in the paper's units (mm, mm/s, mm/s^2); the library returns SI.
+To add a section, register a function in :data:`SECTIONS` and put the paper's values in
+:data:`PAPER`. Output is in the paper's units (mm, mm/s, mm/s^2). See docs/model.md,
+section "experiments.cli.cmd_repro".
 """
 
 from __future__ import annotations

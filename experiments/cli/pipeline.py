@@ -1,10 +1,8 @@
 """The main job: generate -> identify -> export -> compare -> report, in one run directory.
 
-Each stage is a thin call into the library or another experiment module; this module only
-wires them, saves the frozen configuration beside the outputs and writes the report. The run
-directory is built under a temporary name beside the target and renamed into place at the
-end, so an interrupted run never leaves a half-written directory; an existing run is
-replaced only with ``force`` (and only if it is a pipeline run).
+Each stage calls the library (:func:`ctrl.rig.generate_log`, the identification, the
+feedforward export, :func:`ctrl.compare.run_comparison`) and the report writers; the run
+directory is built beside the target and renamed into place (:mod:`experiments.cli.rundir`).
 
 Layout of ``RUN_DIR``::
 
@@ -18,7 +16,6 @@ Layout of ``RUN_DIR``::
 
 from __future__ import annotations
 
-import argparse
 import json
 import time
 from collections.abc import Callable
@@ -37,27 +34,6 @@ def check_target(out: Path, force: bool) -> None:
     check_run_dir(out, force, "pipeline.json", SCHEMA, "hipsim pipeline")
 
 
-def _generate_args(cfg: PipelineConfig, out: Path) -> argparse.Namespace:
-    from experiments.cli.main import cmd_generate
-
-    g = cfg.generate
-    argv = ["--profile", g.profile, "--cycles", str(g.cycles), "--seed", str(g.seed),
-            "--friction", g.friction, "--delay", str(g.delay), "--out", str(out)]
-    if g.ideal_sensors:
-        argv.append("--ideal-sensors")
-    if g.true_params:
-        argv += ["--true-params", g.true_params]
-    parser = argparse.ArgumentParser(prog="hipsim generate")
-    cmd_generate.add_arguments(parser)
-    return parser.parse_args(argv)
-
-
-def _software_version() -> str:
-    from ident.core.version import software_version
-
-    return software_version()
-
-
 def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<defaults>",
                  say: Callable[[str], None] = print) -> dict:
     """Run every stage into ``out``; returns the summary dict also saved as pipeline.json.
@@ -67,14 +43,20 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
         FileExistsError: ``out`` exists and ``force`` is False (or it is not a pipeline run).
     """
     import ident
-    from ctrl.compare.comparison import headline, run_comparison, write_comparison
+    from ctrl.compare import (
+        format_comparison,
+        headline,
+        load_identified,
+        parameter_draws,
+        run_comparison,
+    )
     from ctrl.control.gains import design_gains
     from ctrl.rig.sensors import SensorConfig
-    from ctrl.rig.true_rig import default_plant_config, default_true_params
-    from experiments.cli.cmd_compare import format_result, load_identified, parameter_draws
-    from experiments.cli.identify_run import identify_dataset, write_identify_run
-    from experiments.cli.main import cmd_generate
+    from experiments.cli.compare_report import write_comparison
+    from experiments.cli.identify_report import identify_rig_log, write_identify_run
+    from ident.core.version import software_version
     from ident.fit.export import feedforward_table
+    from ident.workflow.prepare import PrepConfig
 
     out = Path(out)
     check_target(out, force)
@@ -88,7 +70,7 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
         t0 = time.perf_counter()
         say(f"[1/4] generate: {cfg.generate.cycles} cycles of {cfg.generate.profile!r} on the "
             f"simulated rig (friction law {cfg.generate.friction}, seed {cfg.generate.seed})")
-        _, log, _ = cmd_generate.generate(_generate_args(cfg, tmp / "data"), progress=True)
+        _generate(cfg, tmp / "data")
         timings["generate_s"] = time.perf_counter() - t0
 
         # 2. identification (+ validation on held-out cycles and another profile)
@@ -99,14 +81,15 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
         say(f"[2/4] identify: methods {', '.join(methods)}, derivatives "
             f"{cfg.identify.derivatives} at {fc_text}, "
             f"{cfg.identify.holdout_cycles} held-out cycles")
-        ident_run = identify_dataset(
-            tmp / "data" / "log.csv", methods=methods, derivatives=cfg.identify.derivatives,
-            cutoff_hz=cfg.identify.cutoff_hz, holdout_cycles=cfg.identify.holdout_cycles,
-            prior_rel_std=cfg.identify.prior_rel_std or None,
-            min_screw_speed=cfg.identify.min_screw_speed,
-            reversal_guard_s=cfg.identify.reversal_guard_s,
-            torque_gains=cfg.identify.torque_gains,
-            torque_calibration_std=cfg.identify.torque_calibration_std)
+        ident_run = identify_rig_log(
+            tmp / "data" / "log.csv", solvers=methods, prep=PrepConfig(
+                derivatives=cfg.identify.derivatives, cutoff_hz=cfg.identify.cutoff_hz,
+                holdout_cycles=cfg.identify.holdout_cycles,
+                min_screw_speed=cfg.identify.min_screw_speed,
+                reversal_guard_s=cfg.identify.reversal_guard_s,
+                torque_gains=cfg.identify.torque_gains,
+                torque_calibration_std=cfg.identify.torque_calibration_std),
+            prior_rel_std=cfg.identify.prior_rel_std or None)
         status = write_identify_run(ident_run, tmp / "identify")
         if status.get("params") is not None:
             raise ValueError(f"identification with {methods[0]!r} gave no usable parameters "
@@ -126,10 +109,7 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
         c = cfg.control
         say(f"[3/4] compare: every controller variant, {c.cycles} cycles of {c.profile!r}, "
             f"{c.uncertainty_samples} parameter draws for the uncertainty")
-        true = (ident.load_params(cfg.generate.true_params) if cfg.generate.true_params
-                else default_true_params())
-        plant = default_plant_config(true, friction_law=cfg.generate.friction,
-                                     delay=cfg.generate.delay)
+        plant = _true_plant(cfg)
         design = design_gains(identified, bandwidth_hz=c.bandwidth_hz, damping=c.damping,
                               delay_samples=cfg.generate.delay, profile=control_profile)
         if not design.stable:
@@ -142,7 +122,7 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
                                 seed=c.seed, design=design, sensor_cfg=SensorConfig.default(),
                                 cov_draws=draws)
         write_comparison(result, tmp / "compare")
-        comparison_text = format_result(result)
+        comparison_text = format_comparison(result)
         head = headline(result)
         timings["compare_s"] = time.perf_counter() - t0
         timings["total_s"] = time.perf_counter() - t_all
@@ -150,7 +130,7 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
         say("[4/4] report")
         summary = {
             "schema": SCHEMA,
-            "software_version": _software_version(),
+            "software_version": software_version(),
             "config": config_to_dict(cfg),
             "config_source": source,
             "timings_s": timings,
@@ -167,6 +147,49 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
     for line in report.splitlines()[:12]:
         say("  " + line)
     return summary
+
+
+def _true_plant(cfg: PipelineConfig):
+    """The simulated true rig of the ``[generate]`` table (also the comparison's plant)."""
+    import ident
+    from ctrl.rig.true_rig import default_plant_config, default_true_params
+
+    g = cfg.generate
+    true = ident.load_params(g.true_params) if g.true_params else default_true_params()
+    return default_plant_config(true, friction_law=g.friction, delay=g.delay)
+
+
+def _generate(cfg: PipelineConfig, folder: Path):
+    """Stage 1: the synthetic log of the simulated true rig, written into ``folder``."""
+    import ident
+    from ctrl.rig.generate import generate_log
+    from ctrl.rig.sensors import SensorConfig
+    from ctrl.rig.true_rig import default_collector
+    from experiments.cli import cmd_generate
+
+    g = cfg.generate
+    warmup, period, fmt = 1, 1.0, "csv"
+    true_params = Path(g.true_params) if g.true_params else None
+    profile = ident.builtin_profile(g.profile, period=period)
+    plant = _true_plant(cfg)
+    sensors = SensorConfig.ideal() if g.ideal_sensors else SensorConfig.default()
+    collector = default_collector(profile)
+    command = cmd_generate.command_line(
+        profile=g.profile, cycles=g.cycles, seed=g.seed, friction=g.friction, delay=g.delay,
+        ideal_sensors=g.ideal_sensors, true_params=true_params)
+    with cmd_generate.cycle_progress(warmup + g.cycles) as bar:
+        log = generate_log(plant, sensors, profile, g.cycles, g.seed, skip_cycles=warmup,
+                           collector=collector, progress=bar, notes=cmd_generate.NOTES,
+                           extra={"generate": {"schema": cmd_generate.SCHEMA,
+                                               "command": command}})
+    config = cmd_generate.run_config(
+        profile=g.profile, period=period, cycles=g.cycles, warmup_cycles=warmup, seed=g.seed,
+        fmt=fmt, params_source=str(true_params or cmd_generate.TRUE_PARAMS_DEFAULT),
+        plant=plant, sensors=sensors, ideal_sensors=g.ideal_sensors, collector=collector,
+        command=command)
+    folder.mkdir()
+    cmd_generate.write_files(folder, log, config, fmt)
+    return log
 
 
 def _identification_summary(run) -> dict:

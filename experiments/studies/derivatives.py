@@ -5,9 +5,9 @@ derivatives (``ident.workflow.signal.profile_screw_angles``). The measurement is
 quantise(theta + sigma * white noise) at ``--counts`` counts/rev, at several noise levels
 sigma (in counts). Each method smooths the measured theta at the same bandwidth (gain 0.5
 at each of ``--cutoffs``); gait angles come from FK and gait rates from the kinematic map,
-exactly as in ``ident.workflow.signal.ident_data_from_log``. Two reference rows per level: gait rates by
-differentiating FK angles of the raw theta ("fk-then-butter"), and by differentiating the AHRS
-attitude (truth + ``--ahrs-deg`` white noise, "ahrs-butter").
+exactly as in ``ident.workflow.signal.ident_data_from_log``. Two reference rows per level:
+gait rates by differentiating FK angles of the raw theta ("fk-then-butter"), and by
+differentiating the AHRS attitude (truth + ``--ahrs-deg`` white noise, "ahrs-butter").
 
 Errors are RMS over the samples that remain after trimming ``--trim`` seconds at each end,
 relative to the RMS of the true signal, in percent. A second table gives the error near the

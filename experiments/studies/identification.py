@@ -1,31 +1,11 @@
 """Identification accuracy study: Monte Carlo over torque-noise seeds against the Cramer-Rao bound.
 
-    python -m experiments.study_identification --out DIR [--seeds 50] [--cycles 20]
+    python -m experiments.studies.identification --out DIR [--seeds 50] [--cycles 20]
         [--noise-levels 0.005 0.02] [--adam-seeds 5] [--gain-error 0]
 
-What is fixed and what varies per seed. To make 50+ fits per noise level feasible on two
-cores, the motion is the exact ISO 14242-1 profile (q, qd, qdd analytic at 1 kHz over
-``--cycles`` cycles, load from the profile) and the noise-free torque is the inverse dynamics
-of the true rig *in the fitted model's structure* (:func:`experiments.cli.identify_run.mapped_truth`
-of ``ctrl.rig.true_rig.default_true_params()``, Stribeck excess removed, the model's smooth-sign
-widths), so the model is exactly right and the study measures the estimator, not the model
-error (``hipsim identify`` on a simulated log reports that). Per seed s only the measured
-torque changes: tau_s = (1 + g_s) tau_true + sigma e_s with e_s iid N(0, 1) per sample and
-screw (``jax.random.fold_in(PRNGKey(0), s)``) and g_s (3,) iid N(0, gain_error^2) per motor
-(0 by default: the gain error of the simulated drives is a systematic error no interval
-can cover, see ``--gain-error``).
-
-Estimators: least squares on the base parameters, vmapped over the seeds (one QR of the
-scaled base regressor, then beta_s = R^-1 Q^T y_s for every seed at once, with the Gauss-Newton
-covariance s_s^2 (Y_B^T Y_B)^-1, s_s^2 = RSS_s / (3N - r), exactly what
-``ident.fit.driver.identify(..., "ls")`` computes; the study checks one seed against it), and Adam
-(optax, ``identify(..., "adam")``) on the first ``--adam-seeds`` seeds.
-
-Reported per base parameter and noise level: truth, bias (mean - truth), Monte Carlo spread
-(std over seeds), the Cramer-Rao bound sigma (Y_B^T Y_B)^-1/2 (with the true sigma; for white
-Gaussian noise it is also the LS covariance, so efficiency = spread / CRB ~ 1), the mean
-predicted std of the fits, and the coverage of their 95 % intervals. Writes ``results.csv``,
-``results.md`` and ``config.json`` into DIR (refused if DIR exists, unless ``--force``).
+Exact ISO motion and an exactly right model, so the study measures the estimator; writes
+``results.csv``, ``results.md`` and ``config.json`` into DIR (``docs/identification.md``,
+"experiments.studies.identification").
 """
 
 from __future__ import annotations
@@ -74,11 +54,12 @@ def make_problem(cycles: int = 20, rate_hz: float = 1000.0) -> Problem:
     """The study's problem: exact ISO motion, true rig in the model structure (docstring)."""
     import ident
     from ctrl.rig.true_rig import default_true_params
-    from experiments.cli.identify_run import mapped_truth
     from ident.fit.data import IdentData
     from ident.fit.driver import identify
+    from ident.fit.solvers import LeastSquares
     from ident.model.dynamics import torque
     from ident.model.regressor import coordinate_scales, default_spec, linear_coords, regressor
+    from ident.workflow.identify_run import mapped_truth
 
     spec = default_spec()
     nominal = ident.default_params()
@@ -88,7 +69,7 @@ def make_problem(cycles: int = 20, rate_hz: float = 1000.0) -> Problem:
     q, qd, qdd, load = (np.asarray(v) for v in prof(jnp.asarray(t)))
     tau = np.asarray(torque(true, q, qd, qdd, load))
     data = IdentData(q, qd, qdd, load, tau)
-    rep = identify(data, "ls", nominal=nominal).report  # base columns of this motion
+    rep = identify(data, LeastSquares(), nominal=nominal).report  # base columns of this motion
     Y, tau0 = regressor(nominal, spec, q, qd, qdd, load)
     scales = coordinate_scales(spec, nominal)[list(rep.base)]
     Yb = np.asarray(Y)[:, :, list(rep.base)].reshape(-1, len(rep.base))
@@ -169,18 +150,19 @@ def adam_vs_ls(prob: Problem, sigma: float, seeds, gain_error: float = 0.0,
                method: str = "adam"):
     """``identify(method)`` and ``identify("ls")`` on each seed: dict of (S, r) arrays."""
     from ident.fit.driver import identify
+    from ident.fit.solvers import LeastSquares, solver_from_name
 
     tau = np.asarray(noisy_torque(prob, sigma, seeds, gain_error))
     est, est_std, ls, codes, times = [], [], [], [], []
     for s in range(len(seeds)):
         d = prob.data._replace(tau=tau[s])
         t0 = time.perf_counter()
-        f = identify(d, method, nominal=prob.nominal)
+        f = identify(d, solver_from_name(method), nominal=prob.nominal)
         times.append(time.perf_counter() - t0)
         est.append(f.theta)
         est_std.append(f.std)
         codes.append(f.code.name)
-        ls.append(identify(d, "ls", nominal=prob.nominal).theta)
+        ls.append(identify(d, LeastSquares(), nominal=prob.nominal).theta)
     return {"est": np.asarray(est), "std": np.asarray(est_std), "ls": np.asarray(ls),
             "codes": codes, "times": np.asarray(times)}
 
@@ -259,7 +241,7 @@ def main(argv=None) -> int:
            "what_varies_per_seed": "torque noise sigma e_s (iid N(0,1) per sample and screw) "
            "and, if gain_error > 0, a per-motor gain (1 + g_s); motion, load and the noise-free "
            "torque are fixed", "timings": timings, "checks": checks,
-           "command": "python -m experiments.study_identification " + " ".join(sys.argv[1:])}
+           "command": "python -m experiments.studies.identification " + " ".join(sys.argv[1:])}
     (args.out / "config.json").write_text(json.dumps(cfg, indent=2) + "\n", encoding="utf-8")
     print(_md(rows))
     print(json.dumps(checks, indent=2))

@@ -1,34 +1,11 @@
 """Identification accuracy on the simulated rig's logs: Monte Carlo over run seeds.
 
-    python -m experiments.study_rig_identification --out DIR [--seeds 20] [--cycles 20]
+    python -m experiments.studies.rig_identification --out DIR [--seeds 20] [--cycles 20]
         [--force]
 
-Where ``experiments.studies.identification`` measures the estimator on an exactly right model
-with exact motion, this study runs the whole chain a user runs: per seed s the simulated rig
-(``ctrl.rig.true_rig``: Stribeck plant, one sample of delay, default sensors: quantised encoders,
-5 mN m torque noise, per-motor torque gain errors N(0, 1 %), hydraulic load noise) is driven
-through ``--cycles`` ISO cycles (after one warm-up), logged, and identified exactly as
-``hipsim identify`` does by default (derivative cutoff by cross-validation, midpoint torque
-timing, relative torque gains, screws above 10 rad/s, WLS, 2 held-out cycles). Everything
-varies with the seed: the sensor noise, the gain errors, the hydraulic noise, and with them the
-closed-loop motion.
-
-Reported per base parameter, in % of the truth (the true rig mapped into the fitted
-structure):
-
-- bias and spread (mean and std over seeds) of the error;
-- ``spread_corrected``: the same spread after dividing each estimate by the seed's true common
-  torque factor k_s = 1 / mean(1 / (1 + g_s)), the part of the calibration that no torque data
-  can reveal; ``std_noise``: the mean of the fits' noise-only standard deviations (their
-  Gauss-Newton std plus the estimated relative gains' uncertainty, without the assumed common
-  calibration uncertainty: the Cramer-Rao bound of the joint linear problem in parameters and
-  gains for white noise), and ``efficiency`` = spread_corrected / std_noise;
-- coverage of the 95 % intervals as ``hipsim identify`` states them (noise plus the assumed
-  1 % / sqrt(3) common calibration uncertainty) and from the noise alone;
-- the relative torque gains: error of the estimate against the seed's truth over its std.
-
-Writes ``results.csv``, ``results.md`` and ``config.json`` into DIR (a new directory, written
-atomically; ``--force`` replaces an earlier study).
+Per seed the simulated rig is driven, logged and identified as ``hipsim identify`` does by
+default (``ident.identify_log``); writes ``results.csv``, ``results.md`` and ``config.json``
+into DIR (``docs/identification.md``, "experiments.studies.rig_identification").
 """
 
 from __future__ import annotations
@@ -52,18 +29,27 @@ _COLS = ["name", "unit", "truth", "bias_pct", "spread_pct", "spread_corrected_pc
          "std_noise_pct", "efficiency", "coverage_stated", "coverage_noise_only"]
 
 
-def run_seed(seed: int, cycles: int, **identify_options) -> dict:
+def run_seed(seed: int, cycles: int, prep=None) -> dict:
     """Simulate, log and identify one seed; the per-parameter records and the gains.
 
-    ``identify_options`` go to both ``identify_dataset`` calls (default: none, the
-    ``hipsim identify`` defaults)."""
+    Args:
+        seed: run seed (sensor noise, gain errors, hydraulic noise).
+        cycles: logged ISO cycles (after one warm-up).
+        prep: :class:`ident.workflow.prepare.PrepConfig` of both fits (default: the
+            ``hipsim identify`` defaults).
+
+    Returns:
+        Plain dict: ``seed``, ``rows`` (per base parameter), ``gain_z``, ``common_factor``,
+        ``cutoff_hz``, ``heldout_nrms``.
+    """
+    import dataclasses
+
     import jax
 
     import ident
     from ctrl.rig.closed_loop import n_steps_of, run_sensor_errors, simulate, to_runlog
     from ctrl.rig.sensors import SensorConfig
     from ctrl.rig.true_rig import default_collector, default_plant_config
-    from experiments.cli.identify_run import identify_dataset
 
     profile = ident.iso14242_walking()
     plant = default_plant_config()
@@ -74,27 +60,28 @@ def run_seed(seed: int, cycles: int, **identify_options) -> dict:
                                   chunk_steps=n_steps_of(profile, 1)))
     log = to_runlog(sim, profile, seed=seed, plant_cfg=plant, sensor_cfg=sensors,
                     controller_name=ctl.name, skip_cycles=1)
-    stated = identify_dataset(log, methods=("wls",), validation_profile=None,
-                              **identify_options)
-    noise = identify_dataset(log, methods=("wls",), validation_profile=None,
-                             **{**identify_options, "cutoff_hz": stated.config["cutoff_hz"],
-                                "torque_calibration_std": 0.0})
+    prep = ident.PrepConfig() if prep is None else prep
+    stated = ident.identify_log(log, prep=prep)
+    noise = ident.identify_log(log, prep=dataclasses.replace(
+        prep, cutoff_hz=stated.config["cutoff_hz"], torque_calibration_std=0.0))
     g = np.asarray(run_sensor_errors(sensors, key).torque_gain)
     k = 1.0 / np.mean(1.0 / (1.0 + g))
+    s = 1.0 / (1.0 + g)
+    gains_truth = s / s.mean()  # the mean-one torque scales the seed drew
     rows = []
     for a, b in zip(stated.truth["wls"], noise.truth["wls"], strict=True):
         assert a.name == b.name
         rows.append({"name": a.name, "unit": a.unit, "truth": a.truth, "estimate": a.estimate,
                      "corrected": a.estimate / k, "std_stated": a.std, "std_noise": b.std,
                      "inside_stated": a.inside_ci95, "inside_noise": b.inside_ci95})
-    gz = (stated.gains.scale - stated.gains_truth) / stated.gains.std
+    gz = (stated.gains.scale - gains_truth) / stated.gains.std
     return {"seed": seed, "rows": rows, "gain_z": gz.tolist(), "common_factor": float(k),
             "cutoff_hz": float(stated.config["cutoff_hz"]),
             "heldout_nrms": float(stated.validation["wls"][0].nrms_total)}
 
 
 def summarise(results: list[dict]) -> list[dict]:
-    """Per base parameter statistics over the seeds (module docstring)."""
+    """Per base parameter statistics over the seeds (``docs/identification.md``)."""
     out = []
     for j, first in enumerate(results[0]["rows"]):
         rs = [r["rows"][j] for r in results]
@@ -169,7 +156,7 @@ def main(argv=None) -> int:
         cfg = {"schema": SCHEMA, "seeds": args.seeds, "cycles": args.cycles,
                "elapsed_s": time.perf_counter() - t0, "gains": gains,
                "per_seed": [{k: v for k, v in r.items() if k != "rows"} for r in results],
-               "command": "python -m experiments.study_rig_identification "
+               "command": "python -m experiments.studies.rig_identification "
                           + " ".join(sys.argv[1:] if argv is None else argv)}
         (tmp / "config.json").write_text(json.dumps(cfg, indent=2) + "\n", encoding="utf-8")
 

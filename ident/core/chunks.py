@@ -1,9 +1,7 @@
 """Fixed-size chunking of jitted per-sample functions on host arrays.
 
-A jitted function compiles anew for every input shape, so calling it on logs and data sets
-of many lengths (a cross-validation, a study, a second log) pays the compilation each time.
-:func:`map_chunks` feeds it fixed-size row chunks instead, the last one padded on the host by
-repeating its final row, so every N uses one compiled program.
+:func:`map_chunks` feeds a jitted function fixed-size row chunks (the last one padded on the
+host), so every N uses one compiled program. See docs/model.md, section "Numerics".
 """
 
 from __future__ import annotations
@@ -14,8 +12,8 @@ import numpy as np
 __all__ = ["CHUNK", "map_chunks", "padded_chunks"]
 
 CHUNK = 4096
-"""Rows per call (a 4096-sample chunk of the kinematics or the regressor takes a few ms, so
-the per-call dispatch, ~0.1 ms, stays small)."""
+"""Rows per call: large enough that the per-call dispatch stays small against the work of
+one chunk of the kinematics or the regressor."""
 
 
 def padded_chunks(arrays, chunk: int = CHUNK):

@@ -1,24 +1,8 @@
 """Explicit 3x3 linear algebra (adjugate formulas) and XLA:CPU-friendly elementwise helpers.
 
-Batched ``jnp.linalg.solve`` on millions of 3x3 systems is slow on the CPU backend (and
-has been seen to hang at N = 1e5); these closed forms fuse into the surrounding XLA
-kernel. The array functions act on the last two axes and broadcast over leading ones.
-
-Component ("struct of arrays") form, used by the hot paths of the kinematics and dynamics:
-a vector is a tuple ``(x, y, z)`` of arrays of one (broadcastable) shape, so that every
-operation is elementwise over the batch and XLA fuses the whole computation into a few
-loops instead of many small (..., 3, 3) kernels (:func:`tcross`, :func:`tdot`). Three
-helpers work around XLA:CPU's fusion heuristics (measured, see
-``benchmarks/bench_dynamics.py``):
-
-- :func:`sincos`: a vectorisable float64 sine/cosine pair (XLA:CPU evaluates ``jnp.sin``
-  and ``jnp.cos`` in float64 at ~5 ns CPU each, unvectorised, and treats them as cheap, so
-  it recomputes them in every consumer loop);
-- :func:`fuse_outputs`: the identity on several same-shape arrays, evaluated in one loop
-  (XLA:CPU has no multi-output fusion: several outputs, or values shared by several
-  consumers, are otherwise recomputed once per output);
-- :func:`broadcast_constants`: scalars broadcast to the batch, whose reverse-mode
-  cotangents come out of one loop.
+Array functions act on the last two axes and broadcast over leading ones; the component-form
+helpers (:func:`tcross`, :func:`tdot`, :func:`sincos`, :func:`fuse_outputs`,
+:func:`broadcast_constants`) serve the hot paths. See docs/model.md, section "Numerics".
 """
 
 from __future__ import annotations
@@ -141,10 +125,10 @@ def sincos(x):
     """(sin x, cos x) for float64 x [rad] of any shape, by polynomials that vectorise.
 
     Range reduction x = k pi/2 + r with a three-part Cody-Waite split, then fdlibm's
-    kernels on |r| <= pi/4. Accuracy: within a few ulp of the correctly rounded values
-    (absolute error <= 2e-16) for |x| <= 1e5 rad; beyond ~1e6 rad the reduction loses
-    accuracy (gait angles are below pi). NaN and inf give NaN. Derivative: exactly
-    (cos x, -sin x) of the computed values (custom JVP).
+    kernels on |r| <= pi/4. Accuracy: within a few ulp of the correctly rounded values for
+    moderate |x|; for very large |x| the reduction loses accuracy (gait angles are below
+    pi). NaN and inf give NaN. Derivative: exactly (cos x, -sin x) of the computed values
+    (custom JVP).
     """
     x = jnp.asarray(x)
     k = jnp.round(x * _TWO_OVER_PI)
@@ -227,8 +211,8 @@ def broadcast_constants(shape, *xs):
     Forward: plain broadcasts, which XLA fuses into their consumers for free. Reverse
     mode: the cotangents of all of them (per sample, before the sum over the batch that
     gives a parameter's gradient) are computed in one loop and materialised, instead of
-    XLA recomputing the whole backward pass once per parameter inside each sum (measured
-    for ``jax.grad`` of a torque loss: a 5x smaller program, 3-4x shorter compile).
+    XLA recomputing the whole backward pass once per parameter inside each sum (a smaller
+    program and a shorter compile for ``jax.grad`` of a torque loss).
     """
     return tuple(_bcast_p.bind(*(jnp.broadcast_to(jnp.asarray(x), shape) for x in xs)))
 

@@ -1,29 +1,8 @@
 """XLA:CPU options that hipsim sets before JAX starts its CPU client: small loops as one kernel.
 
-XLA:CPU runs a compiled program as a sequence of kernels ("thunks"), one per fused group of
-operations, with a fixed cost per kernel. The rig simulation is a long sequential loop
-whose body is a few hundred scalar operations (:func:`ctrl.rig.plant.plant_integrate` evaluates
-the dynamics 4 to 24 times per 1 ms control period), so that per-kernel cost, not the
-arithmetic, would set its speed. XLA:CPU's *small while loop hoisting* compiles a while loop
-whose bytes accessed (XLA's cost estimate) stay below ``xla_cpu_small_while_loop_byte_threshold``
-as one native function instead. XLA's default threshold, 1024 bytes, is smaller than
-the plant's sub-step loop (its operands include the parameter pytree); hipsim raises it to
-:data:`DEFAULT_SMALL_LOOP_BYTES`. That makes one closed-loop run about 2.6x faster
-(``benchmarks/bench_sim.py`` prints the ratio against a child process with the option off)
-and leaves the large chunked loops of identification, whose operands are whole data
-chunks, as they were (``benchmarks/bench_identify.py``: the same time either way).
-
-XLA reads ``XLA_FLAGS`` once, when JAX first needs a backend, so this module has no JAX
-import and :func:`configure_small_loops` runs when ``ident`` is imported (``ident`` and
-``ctrl`` import it before they compute anything). Changing the option changes how XLA
-orders a few floating-point operations: results agree to rounding (a closed-loop run's
-torques within 5e-13 N m of up to 0.86 N m), not bit for bit, with runs made with another
-setting.
-
-Environment:
-    ``HIPSIM_XLA_SMALL_LOOP_BYTES``: an integer >= 0, the threshold [bytes] to set (0 turns
-    the hoisting off), or ``off`` to leave ``XLA_FLAGS`` untouched (XLA's own default).
-    An ``XLA_FLAGS`` that already names the option is always left as it is.
+Raises ``xla_cpu_small_while_loop_byte_threshold`` in ``XLA_FLAGS`` when ``ident`` is imported
+(no JAX import here); ``HIPSIM_XLA_SMALL_LOOP_BYTES`` (bytes, or ``off``) overrides it. See
+docs/model.md, section "Numerics", "ident.core.xla_options".
 """
 
 from __future__ import annotations
@@ -32,7 +11,7 @@ import os
 import re
 import warnings
 
-__all__ = ["DEFAULT_SMALL_LOOP_BYTES", "ENV_SMALL_LOOPS", "SMALL_LOOP_OPTION",
+__all__ = ["DEFAULT_SMALL_LOOP_BYTES", "ENV_SMALL_LOOPS", "SMALL_LOOP_OPTION", "backend_started",
            "configure_small_loops", "small_loop_flags", "small_loop_threshold"]
 
 SMALL_LOOP_OPTION = "xla_cpu_small_while_loop_byte_threshold"
@@ -40,8 +19,7 @@ ENV_SMALL_LOOPS = "HIPSIM_XLA_SMALL_LOOP_BYTES"
 DEFAULT_SMALL_LOOP_BYTES = 100_000
 """[bytes] hoisting threshold hipsim sets: above the plant's sub-step loop and the
 kinematics' Newton loops (a few kB each, parameters included), below a closed-loop chunk or
-an identification chunk (hundreds of kB and more). 1e4 to 1e5 measured the same for one
-run; 1e6 and above also hoist the chunk loops, which made one run 10-30 % slower."""
+an identification chunk (hundreds of kB and more), whose loops stay as they are."""
 
 _EXTRA = "--xla_backend_extra_options="
 
@@ -88,7 +66,7 @@ def small_loop_threshold(environ=None) -> int | None:
     return n
 
 
-def _backend_started() -> bool:
+def backend_started() -> bool:
     """Whether JAX has already created its backends (then ``XLA_FLAGS`` is read already)."""
     import sys
 
@@ -118,11 +96,12 @@ def configure_small_loops(environ=None) -> int | None:
     flags = env.get("XLA_FLAGS", "")
     if n is None or SMALL_LOOP_OPTION in flags:
         return None
-    if environ is None and _backend_started():
+    if environ is None and backend_started():
         warnings.warn(
             "hipsim: JAX's backend started before ident/ctrl was imported, so XLA:CPU keeps "
-            f"its default {SMALL_LOOP_OPTION} and the closed-loop simulation runs about "
-            "2.6x slower; import ident (or ctrl) before running JAX code, or set "
+            f"its default {SMALL_LOOP_OPTION} and the closed-loop simulation runs several "
+            "times slower (benchmarks/bench_sim.py); import ident (or ctrl) before running "
+            "JAX code, or set "
             f"XLA_FLAGS='{_EXTRA}{SMALL_LOOP_OPTION}={n}' before starting Python "
             f"({ENV_SMALL_LOOPS}=off silences this)", RuntimeWarning, stacklevel=3)
         return None

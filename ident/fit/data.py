@@ -1,9 +1,9 @@
 """The inputs of identification: gait motion, load and measured motor torque, sample-aligned.
 
-``IdentData`` is what the signal processing (``ident.workflow.signal.ident_data_from_log``) produces and
-what the estimators consume. Every field holds the same samples in the same order; the samples
-need not be uniformly spaced after ``concatenate`` (several runs) or ``subsample``, and the
-estimators must not assume they are.
+``IdentData`` is what the signal processing (``ident.workflow.signal.ident_data_from_log``)
+produces and what the estimators consume. Every field holds the same samples in the same
+order; the samples need not be uniformly spaced after ``concatenate`` (several runs) or
+``subsample``, and the estimators must not assume they are.
 
 Fields (SI, float64, numpy or jax arrays):
 

@@ -3,31 +3,18 @@
 >>> import ident, ident.model.regressor as rg
 >>> from ident.fit.data import IdentData
 >>> from ident.fit.driver import identify
+>>> from ident.fit.solvers import LeastSquares
 >>> p = ident.default_params().replace(screw_coulomb=[0.1, 0.1, 0.1],
 ...                                    screw_viscous=[2e-3, 2e-3, 2e-3])
 >>> prof = ident.iso14242_walking()
 >>> q, qd, qdd, f = prof(prof.sample(400, cycles=2))
 >>> data = IdentData(q, qd, qdd, f, rg.predict_torque(p, q, qd, qdd, f))
->>> fit = identify(data, "ls", nominal=p)
+>>> fit = identify(data, LeastSquares(), nominal=p)
 >>> fit.code.name, fit.report.rank
 ('SUCCESS', 14)
 
-Steps (all methods): the regressor Y and offset tau0 at the nominal parameters
-(:mod:`ident.model.regressor`); base parameters and the identifiability report
-(:mod:`ident.fit.identifiability`); an OLS fit on the base parameters (it gives the per-screw
-noise std used as weights by "wls", "lm" and "adam"); then the method:
-
-- ``"ls"`` / ``"wls"``: closed form (:mod:`ident.fit.linear`);
-- ``"lm"``: Levenberg-Marquardt on the full model (:mod:`ident.fit.nonlinear`), also for the
-  nonlinear entries of the spec (widths, Stribeck velocity);
-- ``"adam"``: Adam on the mean square of the same residuals, with stopping rule and
-  divergence check.
-
-Every method returns the base parameters with covariance (Gauss-Newton
-sigma^2 (Y^T W Y)^-1), 95 % intervals, relative standard deviations, residual statistics, the
-iteration count and an :class:`IdentCode`. Dependent coordinates (the combinations the data
-cannot separate) are never given invented values: they keep their nominal values, the report
-names them, and the base parameters that absorb them say so in words.
+The solver object (:mod:`ident.fit.solvers`) picks the method and holds its settings;
+``docs/identification.md`` ("The driver") describes the steps.
 """
 
 from __future__ import annotations
@@ -37,6 +24,7 @@ import time
 import numpy as np
 
 from ident.fit import nonlinear as fnl
+from ident.fit.codes import IdentCode
 from ident.fit.data import IdentData
 from ident.fit.identifiability import (
     identifiability_from_r,
@@ -46,17 +34,24 @@ from ident.fit.identifiability import (
 )
 from ident.fit.linear import fit_ols, fit_wls
 from ident.fit.result import (
-    CODE_MESSAGES,
     Z95,
     FitResult,
-    FitSettings,
-    IdentCode,
     Prior,
     ResidualStats,
-    _arrays,
-    _stats,
     content_hash,
     residual_stats,
+    stats_of_residuals,
+    validated_arrays,
+)
+from ident.fit.solvers import (
+    METHODS,
+    Adam,
+    IterativeSolver,
+    LeastSquares,
+    LevenbergMarquardt,
+    Solver,
+    WeightedLeastSquares,
+    check_solver,
 )
 from ident.model.params import Params, default_params
 from ident.model.params_io import ParamsFileError, validate_params
@@ -74,21 +69,23 @@ from ident.model.regressor import (
     with_nonlinear_values,
 )
 
-# IdentCode ... content_hash live in ident.fit_result and are re-exported here
+# the codes, solvers and result types live in ident.fit.codes / solvers / result and are
+# re-exported here
 __all__ = [
     "IdentCode",
-    "CODE_MESSAGES",
     "METHODS",
+    "Solver",
+    "LeastSquares",
+    "WeightedLeastSquares",
+    "LevenbergMarquardt",
+    "Adam",
     "Prior",
-    "FitSettings",
     "ResidualStats",
     "FitResult",
     "identify",
     "residual_stats",
     "content_hash",
 ]
-
-METHODS = ("ls", "wls", "lm", "adam")
 
 
 def _physical_violations(spec: IdentSpec, params: Params) -> list[str]:
@@ -111,21 +108,21 @@ def _at_bound(spec: IdentSpec, theta, scales, base) -> list[str]:
     return [f"{names[k]} = {theta[k]:.3g}" for k in base if theta[k] < 1e-6 * scales[k]]
 
 
-def identify(data: IdentData, method: str = "wls", spec: IdentSpec | None = None,
-             nominal: Params | None = None, prior: Prior | None = None,
-             settings: FitSettings | None = None,
-             dataset_hash: str | None = None) -> FitResult:
+def identify(data: IdentData, solver: Solver | None = None,
+             spec: IdentSpec | None = None, nominal: Params | None = None,
+             prior: Prior | None = None, dataset_hash: str | None = None) -> FitResult:
     """Identify the selected parameters from sample-aligned motion, load and torque data.
 
     Args:
         data: :class:`~ident.fit.data.IdentData` (N samples; validated here).
-        method: "ls", "wls", "lm" or "adam" (see the module docstring).
+        solver: :class:`~ident.fit.solvers.LeastSquares`, ``WeightedLeastSquares`` (None:
+            its defaults), ``LevenbergMarquardt`` or ``Adam``, with its settings
+            (:func:`ident.fit.solvers.solver_from_name` maps a method name onto one).
         spec: which leaves to identify (default :func:`ident.model.regressor.default_spec`).
         nominal: nominal parameters: every value not fitted, the column scales, the start of
             lm/adam, the values of dependent coordinates (default ``default_params()``).
         prior: optional Gaussian prior on the base parameters (ridge rows in ls/wls, extra
             residuals in lm/adam).
-        settings: :class:`FitSettings` (defaults when omitted).
         dataset_hash: identifier of the data set recorded in the result (default: the SHA-256
             of the arrays, :func:`content_hash`).
 
@@ -135,20 +132,22 @@ def identify(data: IdentData, method: str = "wls", spec: IdentSpec | None = None
         estimate, named in ``message``) or FAILED; estimates are never NaN.
 
     Raises:
-        ValueError: unknown method; nonlinear entries with "ls"/"wls"; invalid data (naming
+        TypeError: ``solver`` is not a solver object (e.g. a method name).
+        ValueError: nonlinear entries with a least-squares solver; invalid data (naming
             the field and sample); fewer equations than unknowns.
     """
     t_start = time.perf_counter()
-    if method not in METHODS:
-        raise ValueError(f"method: expected one of {METHODS}, got {method!r}")
+    solver = WeightedLeastSquares() if solver is None else check_solver(solver)
+    method = solver.method
     spec = default_spec() if spec is None else spec
     nominal = default_params() if nominal is None else nominal
-    settings = FitSettings() if settings is None else settings
-    if method in ("ls", "wls") and spec.nonlinear:
+    iterative = isinstance(solver, IterativeSolver)
+    if not iterative and spec.nonlinear:
         raise ValueError(
-            f"method {method!r} fits only linear coordinates; the spec's nonlinear entries "
-            f"{[f for f, _ in spec.nonlinear]} need method 'lm' or 'adam'")
-    arrays = _arrays(data)
+            f"solver {type(solver).__name__} (method {method!r}) fits only linear coordinates; "
+            f"the spec's nonlinear entries {[f for f, _ in spec.nonlinear]} need "
+            "LevenbergMarquardt ('lm') or Adam ('adam')")
+    arrays = validated_arrays(data)
     q, qd, qdd, load, tau = arrays
     n = int(q.shape[0])
     p = spec.n_linear
@@ -161,12 +160,12 @@ def identify(data: IdentData, method: str = "wls", spec: IdentSpec | None = None
     # host arrays from here on: an eager device op compiles anew for every sample count
     # the regressor itself is needed only by lm/adam's uncompressed path; the linear fits and
     # the compressed path work from the R factors
-    path = _iterative_path(spec, settings) if method in ("lm", "adam") else None
+    path = _iterative_path(spec, solver) if iterative else None
     Y, tau0, Rs = regressor_r_chunked(nominal, spec, q, qd, qdd, load, tau, scales_all,
                                       keep_regressor=path == "regressor")
     rep = identifiability_from_r(
         stacked_r(Rs)[:p, :p], names_all, coordinate_units(spec), scales_all, 3 * n,
-        settings.rank_rtol, settings.weak_rtol, structural_notes(spec, nominal, load),
+        solver.rank_rtol, solver.weak_rtol, structural_notes(spec, nominal, load),
         theta_nom)
     base, dep = list(rep.base), list(rep.dependent)
     if 3 * n <= rep.rank + spec.n_nonlinear:
@@ -184,19 +183,19 @@ def identify(data: IdentData, method: str = "wls", spec: IdentSpec | None = None
     ols0 = fit_ols(Rs, n, base, scales_b)
     history = None
     code = IdentCode.SUCCESS
-    if method in ("ls", "wls"):
-        if method == "ls":
+    if not iterative:
+        if isinstance(solver, LeastSquares):
             sol = ols0 if prior_b is None else fit_ols(Rs, n, base, scales_b, prior_b)
         else:
             sol = fit_wls(Rs, n, base, scales_b, prior_b, sigma=ols0.sigma)
         beta, cov = sol.beta, sol.cov
         theta_full = rep.theta_from_beta(beta, theta_nom)
         nl = nl_nom
-        iterations = 0 if method == "ls" else 1
+        iterations = 0 if isinstance(solver, LeastSquares) else 1
         detail = ""
     else:
         beta, cov, theta_full, nl, iterations, code, detail, history = _fit_iterative(
-            method, spec, nominal, settings, rep, Rs, Y, tau0, arrays, ols0, theta_nom,
+            solver, spec, nominal, rep, Rs, Y, tau0, arrays, ols0, theta_nom,
             scales_all, nl_scales, prior_b)
     params = with_linear_coords(with_nonlinear_values(nominal, spec, nl), spec, theta_full)
     est = np.concatenate([np.asarray(beta), np.asarray(nl)])
@@ -207,14 +206,14 @@ def identify(data: IdentData, method: str = "wls", spec: IdentSpec | None = None
     # rounding, without needing the (N, 3, P) regressor)
     pred = predict_torque_chunked(params, q, qd, qdd, load)
     res = np.asarray(tau) - np.asarray(pred)
-    message = CODE_MESSAGES[code] + detail
+    message = code.message + detail
     bad = _physical_violations(spec, params)
     if bad and code == IdentCode.SUCCESS:
         code = IdentCode.NONPHYSICAL
-        message = CODE_MESSAGES[code] + ": " + ", ".join(bad)
+        message = code.message + ": " + ", ".join(bad)
     elif bad:
         message += "; also not physical: " + ", ".join(bad)
-    if method in ("lm", "adam"):
+    if iterative:
         bound = _at_bound(spec, theta_full, scales_all, base)
         if bound:
             message += ("; at the positivity bound (the data prefer a value <= 0: weakly "
@@ -233,21 +232,21 @@ def identify(data: IdentData, method: str = "wls", spec: IdentSpec | None = None
             f"{a} [{b}] (nonlinear)" for a, b in zip(nl_names, nl_units, strict=True)),
         theta=est, nominal=nominal_k, cov=np.asarray(cov), std=std,
         ci95=np.stack([est - Z95 * std, est + Z95 * std], axis=1), rel_std=rel,
-        residuals=_stats(res, tau, len(est)), iterations=int(iterations), code=code,
-        message=message, report=rep, spec=spec, settings=settings, prior=prior, n_samples=n,
+        residuals=stats_of_residuals(res, tau, len(est)), iterations=int(iterations), code=code,
+        message=message, report=rep, spec=spec, solver=solver, prior=prior, n_samples=n,
         dataset_hash=content_hash(data) if dataset_hash is None else str(dataset_hash),
         elapsed_s=time.perf_counter() - t_start, loss_history=history)
 
 
-def _iterative_path(spec: IdentSpec, settings: FitSettings) -> str:
+def _iterative_path(spec: IdentSpec, solver: IterativeSolver) -> str:
     """The residual path of lm/adam: the setting, or by default "direct" for nonlinear
     entries, else "compressed" (or "regressor" with ``compress=False``)."""
-    if settings.path != "auto":
-        return settings.path
-    return "direct" if spec.nonlinear else "compressed" if settings.compress else "regressor"
+    if solver.path != "auto":
+        return solver.path
+    return "direct" if spec.nonlinear else "compressed" if solver.compress else "regressor"
 
 
-def _fit_iterative(method, spec, nominal, settings, rep, Rs, Y, tau0, arrays, ols0, theta_nom,
+def _fit_iterative(solver, spec, nominal, rep, Rs, Y, tau0, arrays, ols0, theta_nom,
                    scales_all, nl_scales, prior_b):
     """LM or Adam (:mod:`ident.fit.nonlinear`) wired to the driver's quantities."""
     base, dep = list(rep.base), list(rep.dependent)
@@ -256,8 +255,8 @@ def _fit_iterative(method, spec, nominal, settings, rep, Rs, Y, tau0, arrays, ol
     # RMS keeps the weights finite and the screws comparable
     tau_rms = np.sqrt(np.mean(np.asarray(tau) ** 2, axis=0))
     sigma = np.maximum(ols0.sigma, 1e-9 * np.maximum(tau_rms, 1e-300))
-    sqrt_w = 1.0 / sigma if settings.weights == "per_screw" else np.ones(3)
-    path = _iterative_path(spec, settings)
+    sqrt_w = 1.0 / sigma if solver.weights == "per_screw" else np.ones(3)
+    path = _iterative_path(spec, solver)
     struct = fnl.Structure(spec=spec, base=tuple(base), dependent=tuple(dep), path=path,
                            has_prior=prior_b is not None)
     prob = fnl.make_problem(
@@ -266,21 +265,22 @@ def _fit_iterative(method, spec, nominal, settings, rep, Rs, Y, tau0, arrays, ol
         prior_mean=None if prior_b is None else prior_b[0],
         prior_isd=None if prior_b is None else 1.0 / prior_b[1])
     theta0 = np.array(theta_nom)
-    if settings.init == "linear":
+    if solver.init == "linear":
         theta0 = rep.theta_from_beta(ols0.beta, theta_nom)
         theta0[base] = np.maximum(theta0[base], 1e-3 * scales_all[base])
     else:
         theta0[base] = np.where(theta0[base] > 0, theta0[base], scales_all[base])
     u0 = fnl.from_physical(struct, with_linear_coords(nominal, spec, theta0), prob)
     history = None
-    if method == "lm":
-        it = fnl.fit_lm(struct, u0, prob, settings.lm_rtol, settings.lm_atol,
-                        settings.lm_max_steps)
-    else:
-        it = fnl.fit_adam(struct, u0, prob, settings.learning_rate, settings.adam_max_steps,
-                          settings.adam_tol, settings.adam_window, settings.adam_gtol,
-                          settings.divergence_factor, settings.adam_half_life)
+    if isinstance(solver, LevenbergMarquardt):
+        it = fnl.fit_lm(struct, u0, prob, solver.rtol, solver.atol, solver.max_steps)
+    elif isinstance(solver, Adam):
+        it = fnl.fit_adam(struct, u0, prob, solver.learning_rate, solver.max_steps,
+                          solver.tol, solver.window, solver.gtol, solver.divergence_factor,
+                          solver.half_life)
         history = it.history
+    else:  # a new IterativeSolver subclass without a branch here
+        raise TypeError(f"solver: no iterative fit for {type(solver).__name__}")
     code = IdentCode(it.code)
     detail = ""
     if code == IdentCode.DIVERGED:

@@ -7,7 +7,7 @@ representation, so loading gives back bit-identical values)::
     created_utc: 2026-01-01T12:00:00Z
     software: {name: hipsim, version: 0.1.0}
     dataset: {content_hash: "sha256:...", n_samples: 20000}
-    method: {name: wls, settings: {...FitSettings...}, prior: null | {rel_std: 0.5,
+    method: {name: wls, settings: {...the solver's fields...}, prior: null | {rel_std: 0.5,
              mean: nominal | custom}}
     result: {code: 0, code_name: SUCCESS, message: ..., iterations: 1, elapsed_s: 0.8}
     spec: {linear: [[platform_inertia, [0]], ...], nonlinear: [[screw_width, []], ...]}
@@ -48,6 +48,7 @@ import yaml
 
 from ident.core.atomic import atomic_write_text
 from ident.core.version import software_info
+from ident.fit.codes import IdentCode
 from ident.fit.feedforward import FEEDFORWARD_HEADER, feedforward_table
 from ident.fit.record import (
     FIT_SCHEMA,
@@ -55,7 +56,7 @@ from ident.fit.record import (
     FitRecord,
     fit_from_dict,
 )
-from ident.fit.result import FitResult, IdentCode
+from ident.fit.result import FitResult
 from ident.model.params import Params
 from ident.model.params_io import params_to_json_dict
 from ident.model.regressor import coordinate_names, linear_coords
@@ -126,7 +127,7 @@ def fit_to_dict(fit: FitResult, dataset_hash: str | None = None,
         "software": software_info(),
         "dataset": {"content_hash": str(dataset_hash or fit.dataset_hash),
                     "n_samples": int(fit.n_samples)},
-        "method": {"name": fit.method, "settings": fit.settings.to_dict(), "prior": prior},
+        "method": {"name": fit.method, "settings": fit.solver.to_dict(), "prior": prior},
         "result": {"code": int(fit.code), "code_name": fit.code.name, "message": fit.message,
                    "iterations": int(fit.iterations), "elapsed_s": _f(fit.elapsed_s)},
         "spec": {"linear": [[f, list(i)] for f, i in spec.linear],

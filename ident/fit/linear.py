@@ -65,7 +65,8 @@ def solve_base(Rs, base, scales_b, sqrt_w, prior_mean=None, prior_std=None):
     """min sum_i w_i |Y_i,B beta - y_i|^2 + |(beta - beta0) / sigma_p|^2 in R-space.
 
     Args:
-        Rs: (3, P + 1, P + 1) per-screw R factors (:func:`ident.fit.identifiability.screw_r_factors`).
+        Rs: (3, P + 1, P + 1) per-screw R factors
+            (:func:`ident.fit.identifiability.screw_r_factors`).
         base: (r,) column indices of the base coordinates.
         scales_b: (r,) their column scales (as used to build ``Rs``).
         sqrt_w: (3,) square roots of the per-screw weights.

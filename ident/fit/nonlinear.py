@@ -1,34 +1,8 @@
 """Iterative fits on the full model: Levenberg-Marquardt (optimistix) and Adam (optax).
 
-Variables. The fit works on unconstrained u (r + Q,): each base coordinate (a mass, an
-inertia, a friction coefficient, c_F, c_0 or the lever's transverse inertia, all physically
-positive) is ``scale * exp(u)``, and each nonlinear entry (smooth-sign width, Stribeck
-velocity) likewise. Dependent (non-identifiable) coordinates stay at their nominal values.
-:func:`to_physical` / :func:`from_physical` are the one pair that maps between u and physical
-values. (hip_mu = (c_F - c_0 / (m_m g)) / r_h is derived with the ASSUMED platform mass; a
-negative value means that assumption is wrong, and is reported, not constrained away.)
-
-Residuals, written once as ``residual(u, args)``: per-screw weighted torque errors
-(tau_model - tau) / sigma_i, stacked (3N,), plus (beta - beta0) / sigma_p rows for a prior.
-tau_model comes from one of three paths that agree to rounding (tested):
-
-- ``"regressor"``: tau0 + Y theta, with (Y, tau0) from :func:`ident.model.regressor.regressor` at
-  the current nonlinear values (precomputed once when there are none): exact, because the
-  torque is linear in the linear coordinates for fixed widths;
-- ``"direct"``: :func:`ident.model.dynamics.torque` of the substituted parameters, differentiated
-  through the whole dynamics at every step (the differentiable-dynamics path);
-- ``"compressed"`` (no nonlinear entries only): the (P + 1,) rows Rc [theta / s; -1], with
-  Rc the R factor of the weighted, column-scaled [Y | tau - tau0]; it has exactly the same
-  sum of squares, Jacobian Gram matrix and minimiser as the (3N,) rows, at a cost independent
-  of N (see :mod:`ident.fit.linear`).
-
-Covariance: Gauss-Newton at the solution in the physical base coordinates (beta, widths),
-cov = (J^T J / s^2 + Sigma_p^-1)^-1 with J the weighted residual Jacobian and
-s^2 = |r|^2 / (3N - r - Q) (without a prior: s^2 (J^T J)^-1).
-
-Result codes (ints, see :class:`ident.fit.driver.IdentCode`): 0 converged, 1 iteration limit,
-2 diverged (non-finite or exploding loss: a finite iterate is returned, never NaN), 4 other
-solver failure.
+Unconstrained log variables (every fitted value is ``scale * exp(u)``), one ``residual(u,
+args)`` with three model paths that agree to rounding, and a Gauss-Newton covariance at the
+solution (``docs/identification.md``, "ident.fit.nonlinear").
 """
 
 from __future__ import annotations
@@ -44,6 +18,7 @@ import numpy as np
 import optax
 import optimistix as optx
 
+from ident.fit.codes import IdentCode
 from ident.model.dynamics import torque
 from ident.model.regressor import (
     IdentSpec,
@@ -62,13 +37,11 @@ __all__ = [
     "from_physical",
     "residual",
     "fit_lm",
-    "LevenbergMarquardt",
+    "MoreLevenbergMarquardt",
     "fit_adam",
     "gauss_newton_cov",
     "IterativeSolution",
 ]
-
-_CODE_OK, _CODE_MAX, _CODE_DIV, _CODE_FAIL = 0, 1, 2, 4
 
 
 @dataclass(frozen=True)
@@ -244,7 +217,8 @@ class IterativeSolution(NamedTuple):
         u: (r + Q,) final unconstrained variables (lm: the solution; adam: the lowest-loss
             finite iterate).
         theta: (P,) linear coordinates; nl: (Q,) nonlinear values, at ``u``.
-        code: 0 converged, 1 iteration limit, 2 diverged, 4 solver failure.
+        code: an :class:`~ident.fit.codes.IdentCode` value (SUCCESS, MAX_STEPS, DIVERGED,
+            FAILED).
         iterations: steps taken.
         loss: final mean-square weighted residual (data + prior rows) / (3N).
         history: adam: the loss at every ``ceil(max_steps / 1024)``-th step (at most 1024
@@ -264,7 +238,7 @@ def _quiet(*args, **kwargs) -> None:
     return None
 
 
-class LevenbergMarquardt(optx.AbstractGaussNewton):
+class MoreLevenbergMarquardt(optx.AbstractGaussNewton):
     """optimistix Levenberg-Marquardt (damped Gauss-Newton steps, QR solves) with Moré's
     trust-region rule: the region grows x5 when the actual/predicted reduction ratio exceeds
     0.75 and shrinks x0.25 below 0.25.
@@ -286,16 +260,16 @@ class LevenbergMarquardt(optx.AbstractGaussNewton):
 
 @partial(jax.jit, static_argnames=("struct", "max_steps"))
 def _lm_jit(struct, u0, prob, rtol, atol, max_steps):
-    solver = LevenbergMarquardt(rtol=rtol, atol=atol)
+    solver = MoreLevenbergMarquardt(rtol=rtol, atol=atol)
     sol = optx.least_squares(lambda u, a: residual(struct, u, a), solver, u0, args=prob,
                              max_steps=max_steps, throw=False)
     u = sol.value
     loss = jnp.sum(residual(struct, u, prob) ** 2) / prob.n_rows
     finite = jnp.all(jnp.isfinite(u)) & jnp.isfinite(loss)
-    code = jnp.where(sol.result == optx.RESULTS.successful, _CODE_OK,
+    code = jnp.where(sol.result == optx.RESULTS.successful, int(IdentCode.SUCCESS),
                      jnp.where(sol.result == optx.RESULTS.nonlinear_max_steps_reached,
-                               _CODE_MAX, _CODE_FAIL))
-    code = jnp.where(finite, code, _CODE_DIV)
+                               int(IdentCode.MAX_STEPS), int(IdentCode.FAILED)))
+    code = jnp.where(finite, code, int(IdentCode.DIVERGED))
     u = jnp.where(finite, u, u0)
     return u, code, sol.stats["num_steps"], loss
 
@@ -369,7 +343,8 @@ def _adam_jit(struct, u0, prob, hyper):
         direction, opt_state = opt.update(g, s.opt_state, s.u)
         step = jnp.maximum(lr * 0.5 ** (s.k / half_life), 1e-3 * lr)
         done = bad | conv
-        code = jnp.where(bad, _CODE_DIV, jnp.where(conv, _CODE_OK, s.code))
+        code = jnp.where(bad, int(IdentCode.DIVERGED),
+                         jnp.where(conv, int(IdentCode.SUCCESS), s.code))
         return _AdamState(
             k=s.k + 1, u=jnp.where(done, s.u, s.u - step * direction), opt_state=opt_state,
             u_best=jnp.where(better, s.u, s.u_best),
@@ -381,7 +356,7 @@ def _adam_jit(struct, u0, prob, hyper):
         k=jnp.asarray(0), u=u0, opt_state=opt.init(u0), u_best=u0,
         loss_best=jnp.where(ok0, jnp.inf, loss0), since=jnp.asarray(0),
         hist=jnp.full((HISTORY_LENGTH,), jnp.nan), done=~ok0,
-        code=jnp.where(ok0, _CODE_MAX, _CODE_DIV))
+        code=jnp.where(ok0, int(IdentCode.MAX_STEPS), int(IdentCode.DIVERGED)))
     s = jax.lax.while_loop(cond, body, init)
     return s.u_best, s.code, s.k, s.loss_best, s.hist, stride
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ident.fit.result import IdentCode
+from ident.fit.codes import IdentCode
 from ident.model.params import Params
 from ident.model.params_io import ParamsFileError, check_keys, numeric_array, params_from_json_dict
 from ident.model.regressor import (
@@ -58,7 +58,7 @@ class FitRecord:
 
     Attributes mirror the file layout of the module docstring: ``identified`` and
     ``not_identified`` are tuples of dicts, ``covariance`` a (K, K) array in the order of
-    ``names``; ``code`` is an :class:`~ident.fit.driver.IdentCode`.
+    ``names``; ``code`` is an :class:`~ident.fit.codes.IdentCode`.
     """
 
     schema: str

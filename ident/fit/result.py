@@ -1,58 +1,38 @@
-"""Result types of identification: codes, settings, prior, residual statistics, FitResult.
+"""Result types of identification: prior, residual statistics, FitResult.
 
-Kept apart from the driver (:mod:`ident.fit.driver`, which re-exports every name here) so that
-readers of exported fits and the CLI can use them without the solvers.
+Kept apart from the driver (:mod:`ident.fit.driver`) so that readers of exported fits and the
+CLI can use them without the solvers.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 from dataclasses import dataclass
-from enum import IntEnum
 from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
 
+from ident.fit.codes import IdentCode
 from ident.fit.data import IdentData
 from ident.fit.identifiability import IdentifiabilityReport
+from ident.fit.solvers import Solver
 from ident.model.params import Params
 from ident.model.regressor import IdentSpec, predict_torque
 
 __all__ = [
     "IdentCode",
-    "CODE_MESSAGES",
     "Z95",
     "Prior",
-    "FitSettings",
     "ResidualStats",
     "FitResult",
     "residual_stats",
+    "stats_of_residuals",
+    "validated_arrays",
     "content_hash",
 ]
 
 Z95 = 1.959963984540054  # two-sided 95 % normal quantile (dof = 3N - r is in the thousands)
-
-
-class IdentCode(IntEnum):
-    """Result code of :func:`identify` (message in :data:`CODE_MESSAGES`)."""
-
-    SUCCESS = 0
-    MAX_STEPS = 1
-    DIVERGED = 2
-    NONPHYSICAL = 3
-    FAILED = 4
-
-
-CODE_MESSAGES = {
-    IdentCode.SUCCESS: "converged",
-    IdentCode.MAX_STEPS: "iteration limit reached before the stopping rule was met",
-    IdentCode.DIVERGED: ("diverged (non-finite or exploding loss); a finite iterate is "
-                         "returned, not NaN"),
-    IdentCode.NONPHYSICAL: "estimate is not physical (a mass, inertia or friction value < 0)",
-    IdentCode.FAILED: "solver failure",
-}
 
 
 @dataclass(frozen=True)
@@ -73,55 +53,6 @@ class Prior:
             raise ValueError(f"Prior.rel_std: expected > 0, got {self.rel_std}")
 
 
-@dataclass(frozen=True)
-class FitSettings:
-    """Settings of :func:`identify` (plain values: they are written to exports).
-
-    Attributes:
-        rank_rtol: rank tolerance relative to s_max (:mod:`ident.fit.identifiability`).
-        weak_rtol: threshold below which a direction is reported as weakly excited.
-        weights: "per_screw" (1/sigma_i from the OLS residuals) or "none", for lm/adam.
-        init: start of lm/adam: "nominal" or "linear" (the OLS solution, clipped > 0).
-        lm_rtol, lm_atol, lm_max_steps: Levenberg-Marquardt termination (see
-            :func:`ident.fit.nonlinear.fit_lm`).
-        learning_rate, adam_half_life, adam_max_steps, adam_tol, adam_window, adam_gtol,
-            divergence_factor: Adam (see :func:`ident.fit.nonlinear.fit_adam`).
-        path: model evaluation for lm/adam (:mod:`ident.fit.nonlinear`): "auto" (default:
-            "compressed" when the spec has no nonlinear entries, else "direct", which compiles
-            about twice as fast as "regressor" there), "regressor" or "direct".
-        compress: with path "auto" and no nonlinear entries, iterate on the QR-compressed
-            residual rows (same objective and minimiser, cost independent of N); False keeps
-            the (3N,) rows of the "regressor" path.
-    """
-
-    rank_rtol: float = 1e-8
-    weak_rtol: float = 1e-3
-    weights: str = "per_screw"
-    init: str = "nominal"
-    lm_rtol: float = 1e-8
-    lm_atol: float = 1e-6
-    lm_max_steps: int = 100
-    learning_rate: float = 0.02
-    adam_half_life: int = 2000
-    adam_max_steps: int = 30000
-    adam_tol: float = 1e-12
-    adam_window: int = 100
-    adam_gtol: float = 0.0
-    divergence_factor: float = 1e6
-    path: str = "auto"
-    compress: bool = True
-
-    def __post_init__(self):
-        for name, allowed in (("weights", ("per_screw", "none")), ("init", ("nominal", "linear")),
-                              ("path", ("auto", "regressor", "direct"))):
-            if getattr(self, name) not in allowed:
-                raise ValueError(f"FitSettings.{name}: expected one of {allowed}, got "
-                                 f"{getattr(self, name)!r}")
-
-    def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
-
 class ResidualStats(NamedTuple):
     """Torque residual statistics, residual = measured - predicted.
 
@@ -140,7 +71,17 @@ class ResidualStats(NamedTuple):
     sigma: np.ndarray
 
 
-def _stats(res, tau, n_params) -> ResidualStats:
+def stats_of_residuals(res, tau, n_params: float) -> ResidualStats:
+    """Residual statistics from residuals and measured torques.
+
+    Args:
+        res: (N, 3) [N m] residuals, measured - predicted.
+        tau: (N, 3) [N m] measured torques.
+        n_params: number of fitted quantities (the dof correction of ``sigma``).
+
+    Returns:
+        :class:`ResidualStats`.
+    """
     res, tau = np.asarray(res), np.asarray(tau)
     n = res.shape[0]
     rms = np.sqrt(np.mean(res**2, axis=0))
@@ -152,8 +93,12 @@ def _stats(res, tau, n_params) -> ResidualStats:
         sigma=np.sqrt(np.sum(res**2, axis=0) / max(n - n_params / 3.0, 1.0)))
 
 
-def _arrays(data: IdentData):
-    """Validated float64 jax arrays (q, qd, qdd, load, tau) of ``data``."""
+def validated_arrays(data: IdentData):
+    """Validated float64 jax arrays (q, qd, qdd, load, tau) of ``data``.
+
+    Raises:
+        ValueError: ``data`` is not an IdentData, or invalid (naming the field and sample).
+    """
     if not isinstance(data, IdentData):
         raise ValueError(f"data: expected an IdentData, got {type(data).__name__}")
     data.validate()
@@ -162,9 +107,9 @@ def _arrays(data: IdentData):
 
 def residual_stats(params: Params, data: IdentData) -> ResidualStats:
     """Residual statistics of ``params`` on (for example held-out) ``data``."""
-    d = _arrays(data)
+    d = validated_arrays(data)
     pred = predict_torque(params, *d[:4])
-    return _stats(np.asarray(d[4] - pred), d[4], 0)
+    return stats_of_residuals(np.asarray(d[4] - pred), d[4], 0)
 
 
 def content_hash(data: IdentData) -> str:
@@ -183,7 +128,7 @@ class FitResult:
     """Outcome of :func:`identify`.
 
     Attributes:
-        method: "ls", "wls", "lm" or "adam".
+        method: "ls", "wls", "lm" or "adam" (the solver's ``method``).
         params: full :class:`Params` with the fitted values substituted (dependent coordinates
             at their nominal values), directly usable by the controller.
         names, units, descriptions: (K,) fitted quantities: the r base parameters (their
@@ -195,7 +140,7 @@ class FitResult:
         iterations: iterations (0 for closed form; 1 re-weighting counts as 1 for wls).
         code, message: :class:`IdentCode` and what happened.
         report: :class:`~ident.fit.identifiability.IdentifiabilityReport`.
-        spec, settings, prior: the inputs.
+        spec, solver, prior: the inputs (``solver``: :mod:`ident.fit.solvers`).
         n_samples: N; dataset_hash: content hash (or the string given to identify).
         elapsed_s: wall time of :func:`identify` [s].
         loss_history: Adam: mean-square weighted residual at every ceil(max_steps/1024)-th
@@ -219,7 +164,7 @@ class FitResult:
     message: str
     report: IdentifiabilityReport
     spec: IdentSpec
-    settings: FitSettings
+    solver: Solver
     prior: Prior | None
     n_samples: int
     dataset_hash: str

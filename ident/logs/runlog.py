@@ -1,27 +1,8 @@
 """Run logs: one recorded or simulated run of the rig, as a table plus a JSON sidecar.
 
-A :class:`RunLog` holds the time, the three screw angles, the three measured motor
-torques, the measured axial load, both platforms' measured gait angles, and the reference
-gait angles and load, sampled at a constant rate (1 kHz on the rig), with a ``meta`` dict
-that is the sidecar. On disk a log named ``run`` is ``run.csv`` or ``run.parquet`` (18
-float64 columns, :data:`COLUMNS`) beside ``run.json`` (the sidecar, schema
-:data:`SCHEMA`). ``docs/log-format.md`` is the full description, written for people who
-convert rig logs.
-
-Everything that enters is validated on the host (:mod:`ident.logs.validate`);
-:func:`write_log` refuses to write a log that :func:`read_log` would reject.
-
->>> import numpy as np
->>> n = 2000
->>> t = np.arange(n) / 1000.0
->>> s = np.sin(2 * np.pi * t)
->>> log = RunLog(t=t, theta=np.stack([300 + 50 * s] * 3, axis=1),
-...              tau=np.stack([0.5 * s] * 3, axis=1), load=1500 + 1000 * s,
-...              attitude=np.stack([np.stack([0.3 * s] * 3, axis=1)] * 2, axis=1),
-...              ref_q=np.stack([0.3 * s] * 3, axis=1), ref_load=1500 + 1000 * s,
-...              meta=make_meta("sine", 1.0, source="synthetic", seed=0))
->>> log.n_samples, log.cycles(), log.slice_cycles(1, 2).n_samples
-(2000, 2, 1000)
+:class:`RunLog` (18 float64 columns, :data:`COLUMNS`, plus the sidecar ``meta``, schema
+:data:`SCHEMA`), :func:`write_log` and :func:`read_log`, validated by
+:mod:`ident.logs.validate`. See docs/log-format.md.
 """
 
 from __future__ import annotations
@@ -39,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ident.core.atomic import new_temp_file
+from ident.core.jsonfile import read_json
 from ident.logs.validate import (
     COLUMNS,
     DEFAULT_LIMITS,
@@ -582,14 +564,8 @@ def read_log(path, *, limits: ValidationLimits = DEFAULT_LIMITS) -> RunLog:
                              f"sidecar beside the table (a table without one is also what an "
                              "interrupted write leaves)", kind="sidecar_missing")
 
-    def reject_constant(name):
-        raise ValueError(f"{name} is not valid JSON")
-
-    try:
-        raw = json.loads(side.read_text(encoding="utf-8"), parse_constant=reject_constant)
-    except (ValueError, UnicodeDecodeError) as err:
-        raise LogFormatError(side, f"sidecar is not valid JSON ({err})",
-                             kind="sidecar_invalid") from None
+    raw = read_json(side, "sidecar", lambda detail: LogFormatError(
+        side, f"sidecar is {detail}", kind="sidecar_invalid"))
     meta = check_meta(raw, side)
     fmt = FORMATS[table.suffix]
     names, data = _read_csv(table) if fmt == "csv" else _read_parquet(table)

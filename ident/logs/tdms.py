@@ -1,28 +1,7 @@
 """Import LabVIEW TDMS recordings of the rig as run logs, through a channel-mapping file.
 
-The mapping (JSON, or TOML by suffix ``.toml``) says which TDMS group/channel feeds each
-log column and how to scale it to SI. Full description and an example:
-``docs/log-format.md``, section "TDMS import". In short::
-
-    {
-      "schema": "hipsim.tdms-map/1",            # optional
-      "group": "Data",                          # default group of every channel
-      "channels": {
-        "t_s":      {"channel": "Time"},        # or {"waveform": "Motor1_Torque"}, or omit
-        "tau1_Nm":  {"channel": "Motor1_Torque_Nmm", "scale": 0.001},
-        "fe1_rad":  {"channel": "AHRS1_FE_deg", "unit": "deg"},
-        "ref_load_N": {"constant": 1000.0},
-        ...
-      },
-      "sample_rate_hz": 1000,                   # optional: default 1 / wf_increment
-      "profile": {"name": "iso14242_walking", "period_s": 1.0},
-      "time_origin": "first_sample",            # or "as_recorded"
-      "source": "tdms", "seed": null, "notes": "", "extra": {}
-    }
-
-A column's value is ``raw * factor + offset`` with factor ``scale`` (default 1) or the
-factor of ``unit`` (:data:`ident.logs.validate.UNIT_FACTORS`), never both. The result is
-validated like any other log (:func:`ident.logs.validate.check_values`).
+The mapping (JSON or TOML) says which TDMS channel feeds each log column and how to scale it
+to SI. See docs/log-format.md, section "TDMS import".
 """
 
 from __future__ import annotations
@@ -37,6 +16,7 @@ import numpy as np
 
 from ident.core.version import software_info
 from ident.logs.runlog import RunLog, make_meta, write_log
+from ident.core.jsonfile import read_json
 from ident.logs.validate import (
     COLUMNS,
     DEFAULT_LIMITS,
@@ -66,16 +46,16 @@ def load_mapping(mapping) -> tuple[dict, str]:
     if isinstance(mapping, dict):
         return json.loads(json.dumps(mapping)), "mapping"
     p = Path(mapping)
+    if p.suffix != ".toml":
+        return read_json(p, "TDMS mapping file", lambda detail: LogFormatError(
+            p, f"mapping file is {detail}", kind="mapping")), str(p)
     try:
-        if p.suffix == ".toml":
-            with open(p, "rb") as f:
-                return tomllib.load(f), str(p)
-        return json.loads(p.read_text(encoding="utf-8")), str(p)
+        with open(p, "rb") as f:
+            return tomllib.load(f), str(p)
     except FileNotFoundError:
         raise
     except (ValueError, tomllib.TOMLDecodeError) as err:
-        lang = "TOML" if p.suffix == ".toml" else "JSON"
-        raise LogFormatError(p, f"mapping file is not valid {lang} ({err})",
+        raise LogFormatError(p, f"mapping file is not valid TOML ({err})",
                              kind="mapping") from None
 
 

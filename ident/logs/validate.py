@@ -1,16 +1,7 @@
 """Run-log schema constants and host-side validation of logged data.
 
-A run log (see :mod:`ident.logs.runlog` and ``docs/log-format.md``) is a table of 18 float64 columns
-plus a JSON sidecar. This module holds the schema (column names, units, sidecar keys) and
-the checks that every log passes on the way in (:func:`ident.logs.runlog.read_log`,
-:func:`ident.logs.runlog.import_tdms`) and on the way out (:func:`ident.logs.runlog.write_log`). The
-checks run on the host with NumPy, before any jit, and raise :class:`LogFormatError`,
-whose message names the file, the column, the sample (0-based data-row index) and what was
-expected.
-
-The unit checks are heuristics on value ranges: they catch the usual conversion slips
-(degrees for radians, N mm for N m, kN for N, milliseconds for seconds) but not every one;
-``docs/log-format.md`` lists what they cannot see.
+The schema (columns, units, sidecar keys) and the checks every log passes on the way in and
+out, raising :class:`LogFormatError`. See docs/log-format.md, section "Validation rules".
 """
 
 from __future__ import annotations
@@ -133,7 +124,7 @@ class ValidationLimits:
             a larger deviation means the sample was not taken on the tick, and
             differentiating theta at 1/fs would then carry a rate error of the same size.
         screw_lead_m: [m/rev] lead p used to turn theta into a slider height
-            L = theta p / (2 pi) (MODEL.md: p = 0.01 m).
+            L = theta p / (2 pi) (paper Table 1: p = 0.01 m).
         slider_range_m: [m] plausible slider heights (lo, hi). The screws are about 1 m long
             (0..1 m); 5 cm either side leaves room for homing offsets without letting a
             degree-valued column through (degrees read as radians put L above 1.05 m as soon

@@ -1,34 +1,8 @@
 """Inverse and forward rigid-body dynamics of both platforms with joint friction.
 
-The motor torque follows from the principle of virtual power (paper eqs. 7-13): every
-body's demand wrench (inertia + gravity + friction) is projected onto the screw rates with
-theta-dot = (2 pi / p) J omega. The result is split as in eq. 14, with physical signs
-(positive = torque the motor supplies; eq. 14 prints the platform and slider parts with the
-opposite sign):
-
-- ``platform``: (p / 2 pi) J^-T sum_j (I_w omega-dot + omega x I_w omega), inertia only
-  (the platforms' centres of mass sit on their rotation centres: gravity does no work);
-- ``lever``: the six levers' gravity and inertia (spin-free lever, transverse inertia the
-  mean of I_xx and I_yy: ``Conventions.lever_model``);
-- ``slider``: (p / 2 pi) 2 m_L (L-ddot + g), both sliders of each screw;
-- ``screw``: 2 pi I_L L-ddot / p (eq. 10);
-- ``friction``: eq. 16 on both platforms plus the spherical, universal, slider and screw
-  friction (eqs. 11, 13), also returned split as ``friction_hip``, ``friction_joints``,
-  ``friction_slider``, ``friction_screw``.
-
-The torque is affine in the accelerations: tau = A(q) qdd + b(q, qd, load), with A the
-Jacobian of tau with respect to qdd (exact, by forward-mode autodiff of a linear map).
-The symmetric mass matrix in gait-angle coordinates is M(q) = J_theta^T A with
-J_theta = d theta / dq = (2 pi / p) J G.
-
-Implementation: :func:`inverse_dynamics_core` and :func:`torque` work in component form on
-the private component kinematics (:func:`ident.model.leg_kinematics.component_kinematics`): every omega-space
-generalised force Q is mapped to the screws by the rows of J^-T = cof(J) / det J, and all
-outputs are computed in one XLA loop (:func:`ident.core.linalg3.fuse_outputs`). See
-``benchmarks/bench_dynamics.py`` for the throughput and the reasons.
-
-References:
-    Paper eqs. 7-16; ``MODEL.md`` "Dynamics".
+Motor torques by virtual power (paper eqs. 7-13), split as in eq. 14 (physical signs) into
+platform, lever, slider, screw and friction (eqs. 11, 13, 16) parts; tau = A(q) qdd + b.
+See docs/model.md, section "ident.model.dynamics".
 """
 
 from __future__ import annotations
@@ -200,7 +174,7 @@ def _parts_c_traced(params: Params, q, qd, qdd, load):
     thd = [c["twopi_p"] * x for x in Ld]  # screw rates
     out["slider"] = tuple(c["c_slider"] * (lg.Ldd + g) for lg in legs)
     out["screw"] = tuple(c["I_L"] * (c["twopi_p"] * lg.Ldd) for lg in legs)
-    # the laws of ident.friction (coulomb + viscous, stribeck) with the reciprocal widths
+    # the laws of ident.model.friction (coulomb + viscous, stribeck) with the reciprocal widths
     # precomputed: a float64 divide per sample costs several multiplies on CPU
     out["friction_slider"] = tuple(
         p2pi * (c[f"fc_sl{i}"] * jnp.tanh(Ld[i] * c["inv_w_sl"]) + c[f"b_sl{i}"] * Ld[i])
@@ -216,7 +190,8 @@ def _parts_c_traced(params: Params, q, qd, qdd, load):
 
 
 
-# traced once per argument signature (see ident.model.leg_kinematics.component_kinematics); XLA inlines it
+# traced once per argument signature (see ident.model.leg_kinematics.component_kinematics);
+# XLA inlines it
 _parts_c = jax.jit(_parts_c_traced)
 
 def _screw_array(parts, shape):
@@ -291,7 +266,7 @@ class _PoseMargins(NamedTuple):
 @jax.jit
 def _pose_margins(params: Params, q):
     """Workspace quantities of poses q (..., 3): a small program (the full kinematics, 17
-    outputs, takes twice as long to compile for each new shape)."""
+    outputs, takes longer to compile for each new shape)."""
     z = jnp.zeros_like(q)
     legs = component_kinematics(params, q, z, z).legs
     shape = q.shape[:-1]
@@ -375,7 +350,7 @@ def inverse_dynamics(params: Params, q, qd, qdd, load, min_b_margin: float = 1e-
 def forward_dynamics(params: Params, q, qd, tau, load, min_b_margin: float = 1e-3):
     """Gait accelerations qdd (..., 3) [rad/s^2] produced by motor torques tau (..., 3) [N m].
 
-    Solves A(q) qdd = tau - b(q, qd, load) with explicit 3x3 solves (see module docstring);
+    Solves A(q) qdd = tau - b(q, qd, load) with explicit 3x3 solves (docs/model.md);
     inputs are checked as in :func:`inverse_dynamics`.
     """
     (q, qd, tau), load, rep = _check_inputs(

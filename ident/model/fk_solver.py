@@ -8,6 +8,7 @@ silently wrong answer.
 
 from __future__ import annotations
 
+from enum import IntEnum
 from typing import NamedTuple
 
 import jax
@@ -20,25 +21,36 @@ from ident.model.params import Params
 
 __all__ = [
     "FKResult",
-    "FK_CONVERGED",
-    "FK_MAX_ITER",
-    "FK_SINGULAR",
-    "FK_OUTSIDE",
-    "FK_MESSAGES",
+    "FKCode",
     "forward_kinematics",
 ]
 
-FK_CONVERGED = 0
-FK_MAX_ITER = 1
-FK_SINGULAR = 2
-FK_OUTSIDE = 3
-FK_MESSAGES = {
-    FK_CONVERGED: "converged",
-    FK_MAX_ITER: "not converged within the iteration limit",
-    FK_SINGULAR: "singular Jacobian (det dL/dq ~ 0)",
-    FK_OUTSIDE: "iterate left the workspace (eq. 2 has no real solution) or the gait-angle"
-    " domain |q| <= q_bound",
-}
+
+class FKCode(IntEnum):
+    """Per-sample result code of :func:`forward_kinematics`; ``code.message`` in words.
+
+    The integer values are stored in logs and compared by tests: they do not change.
+    """
+
+    CONVERGED = (0, "converged")
+    MAX_ITER = (1, "not converged within the iteration limit")
+    SINGULAR = (2, "singular Jacobian (det dL/dq ~ 0)")
+    OUTSIDE = (3, "iterate left the workspace (eq. 2 has no real solution) or the gait-angle"
+                  " domain |q| <= q_bound")
+
+    def __new__(cls, value: int, message: str):
+        obj = int.__new__(cls, value)
+        obj._value_ = value
+        obj.message = message
+        return obj
+
+    @classmethod
+    def describe(cls, code: int) -> str:
+        """The message of an integer code, or ``"unknown code"`` for any other value."""
+        try:
+            return cls(int(code)).message
+        except ValueError:
+            return "unknown code"
 
 
 class FKResult(NamedTuple):
@@ -46,7 +58,7 @@ class FKResult(NamedTuple):
 
     Attributes:
         q: (..., 3) gait angles [rad] (the last iterate where not converged).
-        code: (...,) int32 result code (``FK_MESSAGES``).
+        code: (...,) int32 result code (the values of :class:`FKCode`).
         iterations: (...,) int32 Newton iterations used.
         residual: (...,) [m] max |L_1(q) - L_target| at the returned q.
     """
@@ -78,16 +90,17 @@ def _fk_single(params, L_target, q0, tol, max_iter, max_step, q_bound):
         dq = dq * jnp.minimum(1.0, max_step / jnp.maximum(n, 1e-300))
         outside = (rad < 0) | (jnp.max(jnp.abs(q)) > q_bound)
         new_code = jnp.where(
-            outside, FK_OUTSIDE,
-            jnp.where(res < tol, FK_CONVERGED, jnp.where(singular, FK_SINGULAR, -1)),
+            outside, int(FKCode.OUTSIDE),
+            jnp.where(res < tol, int(FKCode.CONVERGED),
+                      jnp.where(singular, int(FKCode.SINGULAR), -1)),
         ).astype(jnp.int32)
         # the converged iterate takes its last (tiny) step too: it is free accuracy
-        q_new = jnp.where((new_code < 0) | (new_code == FK_CONVERGED), q + dq, q)
+        q_new = jnp.where((new_code < 0) | (new_code == int(FKCode.CONVERGED)), q + dq, q)
         return q_new, it + (new_code < 0).astype(jnp.int32), new_code, res
 
     init = (q0, jnp.int32(0), jnp.int32(-1), jnp.asarray(jnp.inf))
     q, it, code, _ = lax.while_loop(cond, body, init)
-    code = jnp.where(code < 0, FK_MAX_ITER, code).astype(jnp.int32)
+    code = jnp.where(code < 0, int(FKCode.MAX_ITER), code).astype(jnp.int32)
     f, _, _ = resid(q)
     return FKResult(q, code, it, jnp.max(jnp.abs(f)))
 
@@ -127,8 +140,8 @@ def forward_kinematics(
             (86 deg), far outside every gait profile.
 
     Returns:
-        :class:`FKResult` with ``q``, ``code`` (0 converged, 1 not converged, 2 singular,
-        3 left the workspace), ``iterations`` and ``residual``.
+        :class:`FKResult` with ``q``, ``code`` (:class:`FKCode` values: CONVERGED,
+        MAX_ITER, SINGULAR, OUTSIDE), ``iterations`` and ``residual``.
     """
     L1 = jnp.asarray(L1, dtype=jnp.float64)
     if L1.ndim == 0 or L1.shape[-1] != 3:

@@ -1,15 +1,7 @@
 """Friction laws: small pure functions with documented parameters and units.
 
-Velocities may be linear [m/s] or angular [rad/s]; a force law returns [N] for linear
-and [N m] for angular arguments. Coulomb terms use the smooth sign ``tanh(v / width)``:
-``width`` is the velocity at which the Coulomb term reaches tanh(1) = 76 % of its level, so
-the gradient with respect to the Coulomb coefficient is informative (``jnp.sign`` would give
-zero gradient at rest and a kink the fit cannot see through).
-
-References:
-    Paper eq. 16 (hip joint + thrust bearing). C. Canudas de Wit, H. Olsson, K. J. Astrom,
-    P. Lischinsky, "A new model for control of systems with friction", IEEE TAC 40(3), 1995
-    (LuGre). B. Armstrong-Helouvry, "Control of Machines with Friction", 1991 (Stribeck).
+Coulomb, viscous, Stribeck, the load-dependent moment of eq. 16 and LuGre; Coulomb terms
+use the smooth sign ``tanh(v / width)``. See docs/model.md, section "ident.model.friction".
 """
 
 from __future__ import annotations

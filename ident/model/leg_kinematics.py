@@ -1,21 +1,8 @@
 """Kinematics of the 2(3PUS+S) manipulator: gait angles -> platform motion -> sliders.
 
-Conventions (``MODEL.md``): world frame at the base-triangle centre, Z up; base joint i at
-angle phi_i on radius E; platform j rotates about o_j = (0, 0, h_j) with
-R = Rz(offset) Rz(gamma) Ry(beta) Rx(alpha), (alpha, beta, gamma) = signs * (FE, AA, IER).
-Slider S_ji sits on screw i at height L_ji below its spherical joint (eq. 2). Both platforms
-share R, so velocities, accelerations, Jacobians and lever motions are the same for both;
-only the heights differ (L_1i - L_2i = h1 - h2).
-
-Every function broadcasts over leading batch axes ``...``; angles in rad, lengths in m.
-
-Implementation: the hot path (:func:`kinematics`, and :mod:`ident.model.dynamics` through the
-private :func:`component_kinematics`) is written in component form: every scalar component is an
-array of the batch shape (see :mod:`ident.core.linalg3`), so XLA fuses it into a few loops;
-the (..., 3, 3) arrays of :class:`KinematicsResult` are assembled only at the end.
-
-References:
-    Paper eqs. 1-6; ``MODEL.md`` "Frames and geometry".
+Paper eqs. 1-6; every function broadcasts over leading batch axes (rad, m). Frames are in
+docs/conventions.md; the component-form implementation is described in docs/model.md,
+section "ident.model.leg_kinematics".
 """
 
 from __future__ import annotations
@@ -337,7 +324,7 @@ def component_kinematics_traced(params: Params, q, qd, qdd) -> _KinC:
 
 # jitted so that a program calling the kinematics many times (the plant's RK4 stages, the
 # controllers, the sensors) traces its Python once per argument signature: the component form
-# is thousands of scalar operations, about 0.1 s of tracing per call otherwise. XLA inlines
+# is thousands of scalar operations, a noticeable tracing cost per call otherwise. XLA inlines
 # the call, so the compiled code is that of the unjitted function.
 component_kinematics = jax.jit(component_kinematics_traced)
 

@@ -1,16 +1,7 @@
 """The one parameter pytree of the 2(3PUS+S) manipulator.
 
-Geometry, inertia and friction live in a single frozen dataclass registered as a JAX
-pytree, shared by identification (``ident``) and control (``ctrl``). Physical quantities
-are array leaves (so ``jax.grad`` reaches every one of them); conventions that change the
-structure of the computation (joint angles, home offset, Euler order, lever model) are
-static metadata of :class:`Conventions`.
-
-All values are SI: m, kg, kg m^2, s, N, N m, rad. The paper's mm / kg mm^2 / N mm appear
-only in :func:`ident.model.params_io` exports and in the CLI.
-
-References:
-    Paper Tables 1 and 2; ``MODEL.md`` "Parameters".
+:class:`Params` (SI array leaves, paper Tables 1 and 2) and its static :class:`Conventions`,
+shared by ``ident`` and ``ctrl``. See docs/model.md, section "ident.model.params".
 """
 
 from __future__ import annotations

@@ -1,36 +1,8 @@
-"""Saving and loading the :class:`~ident.model.params.Params` pytree as JSON, with units and checks.
+"""Saving and loading the :class:`~ident.model.params.Params` pytree as JSON, with checks.
 
-File format (schema ``hipsim.params/1``; every value in SI)::
-
-    {
-      "schema": "hipsim.params/1",
-      "units": "SI",
-      "conventions": {"joint_angles_deg": [-60.0, 60.0, 180.0], "home_offset_deg": 30.0,
-                      "gait_signs": [-1.0, 1.0, 1.0], "lever_model": "spin_free_mean"},
-      "fields": {
-        "lever_length": {"value": 0.328, "unit": "m", "doc": "joint lever length l ..."},
-        "heights": {"value": [0.899, 0.49], "unit": "m", "doc": "..."},
-        ...
-      },
-      "description": "optional free text"
-    }
-
-- ``fields`` holds exactly the names of :data:`ident.model.params.FIELD_DOCS`; each entry has a
-  ``value`` (a number, or a nested list of numbers with the field's shape) and a ``unit``
-  that must equal the unit in ``FIELD_DOCS`` character for character (no conversion is done
-  on load: the file is SI). ``doc`` is written for the reader and ignored on load.
-- ``conventions`` holds exactly the fields of :class:`ident.model.params.Conventions` (static
-  configuration; angles there are in degrees because they are configuration, not leaves).
-- Floats are written with Python's shortest round-trip representation, so
-  ``load_params(save_params(p))`` returns bit-identical leaves.
-
-Loading validates everything before any array reaches JAX and raises
-:class:`ParamsFileError` naming the file, the field and what was expected: unknown or
-missing keys, wrong units, wrong shapes, non-numeric, NaN or infinite values, and
-non-physical values (see :func:`validate_params`).
-
-Saving is atomic (a temporary file in the target folder, then ``os.replace``/``os.link``)
-and refuses to overwrite an existing file unless ``overwrite=True``.
+Schema ``hipsim.params/1``, every value in SI with its unit; loading validates everything
+(:class:`ParamsFileError`), saving is atomic. The file format is described in docs/model.md,
+section "ident.model.params_io".
 """
 
 from __future__ import annotations
@@ -43,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ident.core.atomic import atomic_write_text
+from ident.core.jsonfile import read_json
 from ident.model.params import ASSUMED_FIELDS, FIELD_DOCS, Conventions, Params
 from ident.model.workspace import check_workspace
 
@@ -108,7 +81,7 @@ def params_to_json_dict(params: Params, description: str | None = None) -> dict:
         description: optional free text stored under ``"description"``.
 
     Returns:
-        A dict of plain Python lists, floats and strings (see the module docstring).
+        A dict of plain Python lists, floats and strings (format: docs/model.md).
 
     Raises:
         ParamsFileError: ``params`` fails :func:`validate_params`.
@@ -231,7 +204,7 @@ def params_from_json_dict(d, source: str = "<dict>") -> Params:
     """Build and validate :class:`Params` from a dict in the ``hipsim.params/1`` format.
 
     Args:
-        d: the parsed JSON (see the module docstring).
+        d: the parsed JSON (format: docs/model.md).
         source: name used in error messages (the file path when called by
             :func:`load_params`).
 
@@ -280,14 +253,8 @@ def load_params(path) -> Params:
             message names the file and the field).
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{path}: no such parameter file") from None
-    try:
-        d = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise ParamsFileError(f"{path}: not valid JSON ({err})") from None
+    d = read_json(path, "parameter file", lambda detail: ParamsFileError(f"{path}: {detail}"),
+                  allow_nan=True)  # a non-finite value is named by its field below
     return params_from_json_dict(d, source=str(path))
 
 

@@ -1,16 +1,8 @@
 """Periodic motion profiles: gait angles (FE, AA, IER) and axial load over a cycle.
 
-A :class:`Profile` is a JAX pytree. Angles are a Fourier series
-theta(t) = a0 + sum_k a_k cos(2 pi k t / T) + b_k sin(2 pi k t / T), fitted by least
-squares to tabulated samples, so rates and accelerations are analytic. The load is the
-periodic piecewise-linear interpolation of its samples (exact at the samples and never
-overshooting the floor, which a truncated Fourier series of the double-peak curve would),
-with its derivative piecewise constant.
-
-CSV format (``datasets/iso14242_walking.csv``): columns ``phase`` (0..1, strictly
-increasing; a duplicate end point at phase 1 equal to phase 0 is allowed and dropped), the
-three angles as ``fe_deg, aa_deg, ier_deg`` (or ``fe_rad, aa_rad, ier_rad``) and
-``load_n`` [N]. Any sampling is accepted.
+Angles are a fitted Fourier series, the load a periodic piecewise-linear interpolation; CSV
+profiles are loaded by :func:`load_profile_csv`. The format is described in docs/model.md,
+section "ident.model.profiles".
 """
 
 from __future__ import annotations
@@ -171,7 +163,7 @@ def _read_table(path: Path):
 
 def load_profile_csv(path, n_harmonics: int = 4, period: float = 1.0,
                      name: str | None = None) -> Profile:
-    """Load a profile CSV (see module docstring) and fit it.
+    """Load a profile CSV (format: docs/model.md) and fit it.
 
     Raises:
         ProfileError: naming the file, column and row for missing or unknown columns,

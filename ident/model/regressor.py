@@ -56,6 +56,8 @@ __all__ = [
     "TYPICAL_SCALES",
     "default_spec",
     "full_spec",
+    "MODELS",
+    "model_spec",
     "coordinate_names",
     "coordinate_units",
     "coordinate_scales",
@@ -217,6 +219,32 @@ def default_spec(nonlinear: tuple[Entry, ...] = ()) -> IdentSpec:
 def full_spec(nonlinear: tuple[Entry, ...] = ()) -> IdentSpec:
     """Every linear leaf (slider, spherical, universal friction and Stribeck levels too)."""
     return IdentSpec(linear=FULL_LINEAR, nonlinear=nonlinear)
+
+
+MODELS = ("default", "stribeck")
+"""Named fitted structures (:func:`model_spec`): ``default`` (MODEL.md: inertia, eq. 16,
+screw Coulomb + viscous) and ``stribeck`` (the same plus the screw Stribeck excess at the
+nominal Stribeck velocity)."""
+
+
+def model_spec(name: str = "default") -> IdentSpec:
+    """The :class:`IdentSpec` of a named structure from :data:`MODELS`.
+
+    Args:
+        name: "default" or "stribeck".
+
+    Returns:
+        :class:`IdentSpec` (linear entries only).
+
+    Raises:
+        ValueError: unknown name (the message lists :data:`MODELS`).
+    """
+    if name == "default":
+        return default_spec()
+    if name == "stribeck":
+        return IdentSpec(linear=DEFAULT_LINEAR + tuple(("screw_stribeck", (i,))
+                                                       for i in range(3)))
+    raise ValueError(f"model: expected one of {MODELS}, got {name!r}")
 
 
 def _entry_name(field, index) -> str:

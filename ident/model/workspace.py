@@ -1,13 +1,7 @@
 """Workspace and singularity checks, and the checked inverse-kinematics entry point.
 
-Two singularities (paper section 3.3): det J_a = prod_i e_ji . e_i vanishes when a lever is
-horizontal (this is also where eq. 2's square root goes negative and the pose leaves the
-workspace); det J_b vanishes when every lever's horizontal projection passes through the
-platform centre (the home pose without the 30 deg offset).
-
-Margins are dimensionless: ``a_margin`` per leg is e_ji . e_i (the cosine of the lever's
-angle from vertical, 1 for a vertical lever); ``b_margin`` is |det J_b| / (e^2 l), which is
-of order 0.1-0.4 on the ISO cycle and exactly 0 at the un-offset home pose.
+The J_a and J_b singularities (paper section 3.3) with dimensionless margins. See
+docs/model.md, section "ident.model.workspace", and docs/conventions.md.
 """
 
 from __future__ import annotations

@@ -1,29 +1,8 @@
 """Choosing the derivative cutoff by cross-validation on the measured torque.
 
-The screw accelerations come from smoothing and differentiating quantised encoder angles
-(:mod:`ident.workflow.signal`), and the smoothing cutoff trades two errors against each other:
-
-- too low, and the estimate misses real motion: under closed-loop control the rig's motion
-  is not only the 1 Hz gait; at every velocity reversal the friction torque flips and the
-  position loop answers within milliseconds, so the acceleration has content far above the
-  gait's harmonics. The fit then explains torque with accelerations that are too smooth and
-  bends the inertias and the friction terms that change sign with them;
-- too high, and quantisation noise, amplified by (2 pi f)^2, enters the regressor (an
-  errors-in-variables error that also biases the inertias towards zero).
-
-Which cutoff is best depends on the encoder, the controller and the motion, so
-:func:`select_cutoff` measures it on the log itself: for each candidate cutoff it fits the
-linear model (OLS) on one half of the cycles and predicts the measured torque of the other
-half, and the other way round (two folds, alternate cycles, so both folds see the same
-phases of the gait), and returns the cutoff with the smallest pooled prediction error. The
-prediction error contains the torque noise (the same for every cutoff), the model's structure
-error (the same), and what the derivative estimate gets wrong (the part that differs), so its
-minimum is the cutoff whose derivatives explain the torque best on data the fit has not seen.
-
-On the default 20-cycle log (17-bit encoders, 5 mN m torque noise; ``hipsim pipeline``) the
-prediction RMS falls from 15-18 mN m at 20 Hz to 5.2 mN m at 150 Hz and rises again above
-200 Hz; 20 Hz, the cutoff that is best for the smooth gait motion alone
-(:data:`ident.workflow.signal.DEFAULT_CUTOFF_HZ`), is far too low for closed-loop data.
+:func:`select_cutoff` fits the linear model (OLS) on alternate cycles and predicts the measured
+torque of the others, for each candidate cutoff, and returns the one with the smallest pooled
+prediction error (``docs/identification.md``, "ident.workflow.cutoff").
 """
 
 from __future__ import annotations
@@ -31,23 +10,15 @@ from __future__ import annotations
 import math
 from typing import NamedTuple
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-from ident.core.chunks import map_chunks
-from ident.fit.data import IdentData
 from ident.fit.driver import identify
+from ident.fit.solvers import LeastSquares
 from ident.model.params import Params
 from ident.model.regressor import IdentSpec, predict_torque_chunked
-from ident.model.transmission import screw_state
+from ident.workflow.prepare import PrepConfig, prepare_data
 
-__all__ = ["CUTOFF_CANDIDATES", "CutoffChoice", "select_cutoff", "screw_speed_min",
-           "moving_mask"]
-
-CUTOFF_CANDIDATES = (30.0, 50.0, 70.0, 100.0, 150.0, 200.0, 300.0)
-"""[Hz] cutoffs tried by default (roughly geometric, 1.5x apart; at a 1 kHz log rate the
-top one is 0.3 times the sampling rate)."""
+__all__ = ["CutoffChoice", "select_cutoff"]
 
 
 class CutoffChoice(NamedTuple):
@@ -86,67 +57,21 @@ class CutoffChoice(NamedTuple):
                 "n_samples": self.n_samples.tolist(), "folds": self.folds}
 
 
-def screw_speed_min(params: Params, data: IdentData) -> np.ndarray:
-    """(N,) [rad/s] the smallest |theta-dot| over the three screws at each sample.
-
-    In fixed-size chunks (:func:`ident.core.chunks.map_chunks`): one compilation for every N.
-    """
-    return map_chunks(lambda q, qd: _screw_speed_min(params, q, qd), data.q, data.qd)
-
-
-def moving_mask(params: Params, data: IdentData, min_screw_speed: float,
-                guard: int = 0) -> np.ndarray:
-    """(N,) bool: the samples to fit, away from the velocity reversals.
-
-    A sample is kept where every screw turns faster than ``min_screw_speed`` [rad/s] and no
-    sample within ``guard`` samples either side is slower. The guard is for the derivative
-    filter: a reversal's friction step puts a step into the acceleration, which a zero-phase
-    low-pass smears over a few of its time constants on both sides, so the samples next to an
-    excluded stretch carry acceleration errors that the speed test alone does not see
-    (``docs/identification.md``, "Reversal guard"). ``data`` must be contiguous in time
-    (select afterwards). ``min_screw_speed`` 0 keeps every sample.
-    """
-    if not (math.isfinite(min_screw_speed) and min_screw_speed >= 0):
-        raise ValueError(f"min_screw_speed: expected a finite value >= 0 rad/s, got "
-                         f"{min_screw_speed}")
-    if not (isinstance(guard, (int, np.integer)) and guard >= 0):
-        raise ValueError(f"guard: expected an integer >= 0 samples, got {guard!r}")
-    n = data.n_samples
-    if min_screw_speed == 0:
-        return np.ones(n, dtype=bool)
-    slow = (screw_speed_min(params, data) <= min_screw_speed).astype(np.int64)
-    if guard == 0:
-        return slow == 0
-    c = np.concatenate([[0], np.cumsum(slow)])
-    i = np.arange(n)
-    lo, hi = np.maximum(i - guard, 0), np.minimum(i + guard + 1, n)
-    return (c[hi] - c[lo]) == 0
-
-
-@jax.jit
-def _screw_speed_min(params, q, qd):
-    thd = screw_state(params, q, qd)[1]
-    return jnp.min(jnp.abs(thd), axis=1)
-
-
-def select_cutoff(log, nominal: Params, candidates=CUTOFF_CANDIDATES, *,
-                  method: str = "butter", spec: IdentSpec | None = None,
-                  min_screw_speed: float = 0.0, fold_s: float | None = None,
-                  reversal_guard: int = 0, progress=None) -> CutoffChoice:
+def select_cutoff(log, nominal: Params, config: PrepConfig | None = None, *,
+                  spec: IdentSpec | None = None, fold_s: float | None = None,
+                  progress=None) -> CutoffChoice:
     """The derivative cutoff with the smallest two-fold cross-validated torque error.
 
     Args:
         log: :class:`ident.logs.runlog.RunLog` (the fitting part of a run; held-out cycles kept out
             by the caller).
         nominal: nominal parameters (geometry for the kinematics; the fit's nominal).
-        candidates: [Hz] cutoffs to try, each in (0, fs/2).
-        method: ``"butter"`` or ``"kalman"`` (:func:`ident.workflow.signal.ident_data_from_log`).
+        config: :class:`~ident.workflow.prepare.PrepConfig` (default ``PrepConfig()``): the
+            candidates (``cutoff_candidates``, each in (0, fs/2)), the derivative estimator
+            and the sample selection (``min_screw_speed``, ``reversal_guard_s``) of the fit;
+            the torques are scored as measured (no gains).
         spec: fitted structure (default :func:`ident.model.regressor.default_spec`); its nonlinear
             entries, if any, stay at nominal (the scoring fit is OLS).
-        min_screw_speed: [rad/s] score and fit only samples where every screw turns faster
-            (as the identification will).
-        reversal_guard: [samples] also leave out this many samples either side of a slower
-            one (:func:`moving_mask`).
         fold_s: [s] length of the alternating fold blocks; default the profile period
             (alternate cycles), or 1 s for a non-periodic log.
         progress: optional callable, called with a label per candidate.
@@ -155,14 +80,11 @@ def select_cutoff(log, nominal: Params, candidates=CUTOFF_CANDIDATES, *,
         :class:`CutoffChoice`.
 
     Raises:
-        ValueError: no candidates, a candidate outside (0, fs/2), a log shorter than two
-            fold blocks, or too few samples left in a fold (all named).
+        ValueError: a candidate outside (0, fs/2), a log shorter than two fold blocks, or too
+            few samples left in a fold (all named).
     """
-    from ident.workflow.signal import ident_data_from_log
-
-    cands = np.asarray(sorted(float(c) for c in candidates), dtype=np.float64)
-    if cands.size == 0:
-        raise ValueError("candidates: expected at least one cutoff [Hz]")
+    config = PrepConfig() if config is None else config
+    cands = np.asarray(sorted(config.cutoff_candidates), dtype=np.float64)
     fs = float(log.sample_rate)
     bad = [c for c in cands if not (0 < c < 0.5 * fs)]
     if bad:
@@ -180,20 +102,20 @@ def select_cutoff(log, nominal: Params, candidates=CUTOFF_CANDIDATES, *,
     for fc in cands:
         if progress is not None:
             progress(f"cutoff {fc:g} Hz")
-        d = ident_data_from_log(log, nominal, method=method, cutoff_hz=fc, trim_s=trim_s)
-        n0 = (log.n_samples - d.n_samples) // 2
-        fold = (np.floor((t[n0:n0 + d.n_samples] - t[0]) / fold_s).astype(int)) % 2
-        keep = moving_mask(nominal, d, min_screw_speed, reversal_guard)
+        prep = prepare_data(log, nominal, fc, config, gains=None, trim_s=trim_s,
+                            min_samples=0)
+        d = prep.data
+        fold = (np.floor((prep.t - t[0]) / fold_s).astype(int)) % 2
         sse = np.zeros(3)
         ss_tau = 0.0
         m = 0
         for f in (0, 1):
-            train, test = keep & (fold == f), keep & (fold != f)
+            train, test = fold == f, fold != f
             if train.sum() < 100 or test.sum() < 100:
                 raise ValueError(f"cutoff {fc:g} Hz, fold {f}: {int(train.sum())} fitting and "
                                  f"{int(test.sum())} scoring samples; need at least 100 each "
                                  "(a longer log, or a lower min_screw_speed)")
-            fit = identify(d.select(train), "ls", spec=spec, nominal=nominal)
+            fit = identify(d.select(train), LeastSquares(), spec=spec, nominal=nominal)
             dt = d.select(test)
             r = np.asarray(dt.tau) - predict_torque_chunked(fit.params, dt.q, dt.qd, dt.qdd,
                                                             dt.load)

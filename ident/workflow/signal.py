@@ -57,7 +57,7 @@ from ident.core.chunks import map_chunks
 from ident.core.linalg3 import det3, matmul, solve3
 from ident.fit.data import IdentData
 from ident.logs.validate import LOAD_TIMINGS, TORQUE_TIMINGS
-from ident.model.fk_solver import FK_MESSAGES, forward_kinematics
+from ident.model.fk_solver import FKCode, forward_kinematics
 from ident.model.leg_kinematics import kinematics
 from ident.model.params import Params
 from ident.model.transmission import lead_per_radian, screw_angles, slider_heights
@@ -476,7 +476,8 @@ def screw_to_gait(params: Params, theta, q0=None, tol: float = 1e-12, first_samp
     Raises:
         ValueError: bad shapes or non-finite input (named).
         FKError: if any sample fails to converge; names the first failing sample, its
-            screw angles, the reason (``FK_MESSAGES``) and how many samples failed.
+            screw angles, the reason (:class:`~ident.model.fk_solver.FKCode`) and how many
+            samples failed.
     """
     theta = _as_2d(theta, "theta")
     if theta.shape[1] != 3:
@@ -498,7 +499,7 @@ def screw_to_gait(params: Params, theta, q0=None, tol: float = 1e-12, first_samp
         raise FKError(
             f"forward kinematics failed at sample {i + first_sample} (theta = "
             f"{theta[i].tolist()} rad): "
-            f"{FK_MESSAGES.get(int(code[i]), 'unknown code')} (code {int(code[i])}, residual "
+            f"{FKCode.describe(code[i])} (code {int(code[i])}, residual "
             f"{float(res.residual[i]):.3g} m); {bad.size} of {code.size} samples failed"
         )
     return np.asarray(res.q), code

@@ -1,42 +1,10 @@
 """Relative calibration of the three torque measurements from the identification data.
 
-A drive measures the motor torque through its current, so each measured torque carries the
-error of a torque constant and a current sensor: tau_meas_i = (1 + g_i) tau_i + noise, with
-g_i of the order of 1 % (the simulated rig draws g_i ~ N(0, 1 %) per motor,
-``ctrl.rig.sensors``). Each motor's own friction terms (screw Coulomb and viscous) absorb its
-gain, but the terms the three motors share (platform and slider inertia, eq. 16's c_F and
-c_0) do not: they must explain three torques scaled differently, and the fit bends them by
-several times the gain spread (measured on the default 20-cycle log, gains +0.44 / +0.70 /
--1.52 %, 100 Hz cutoff: c_0 -10 %, screw 3 viscous -3.6 %, a platform inertia +3.7 %; with
-the rescaling all three within 1.6 %; ``docs/identification.md``, "From a rig log").
-
-The shared terms are also what makes the *relative* gains identifiable. Write the model as
-s_i tau_meas_i = Y_i theta + tau0_i with s_i = 1 / (1 + g_i), i.e.
-
-    tau_meas_i = Y_i theta + tau0_i - delta_i tau_meas_i,   delta_i = s_i - 1,
-
-which is linear in (theta, delta): two columns more in the regressor, -tau_meas_i on screw
-i's rows. Only two of the three deltas are identifiable: scaling every torque and every
-parameter by one factor fits equally well (the overall torque constant is a calibration that
-torque data cannot check). :func:`estimate_torque_gains` therefore fixes the mean,
-sum_i delta_i = 0 (delta = C z, C = [[1, 0], [0, 1], [-1, -1]]): the three measurements are
-made mutually consistent and the mean calibration is taken as correct. An error of the mean
-gain stays in every fitted torque-proportional parameter (1 / sqrt(3) of the per-motor
-spread: 0.6 % for the simulated rig's 1 %); :func:`add_calibration_uncertainty` adds an
-assumed calibration uncertainty of that kind to a fit's covariance. (Strictly it also
-scales the model's unfitted nominal part tau0, which no fitted parameter can follow; at
-per-cent gains that mismatch is a few 1e-7 of the scales.)
-
-Errors in variables: the new columns hold the measured torque, whose noise also sits in the
-target, which biases delta by about -sigma_noise^2 / mean(tau_i^2) (1e-4 for 5 mN m of
-noise on 0.5 N m RMS torque), negligible against the per-cent gains.
-
-The estimate is a weighted least-squares fit of the augmented model on the base parameters
-of the same data (per-screw weights from its own OLS residuals, like ``identify(...,
-"wls")``); :func:`apply_torque_gains` then rescales the measured torques, and any method of
-:func:`ident.fit.driver.identify` runs on the result. The intervals of that second fit are
-conditional on the gains; :attr:`TorqueGains.std` says how well the gains are known
-(0.02-0.05 % on the default log, so the condition costs little).
+Each measured torque carries its drive's gain error, tau_meas_i = (1 + g_i) tau_i + noise;
+the shared parameters make the relative gains identifiable (the mean is fixed at 1).
+:func:`estimate_torque_gains` fits them, :func:`apply_torque_gains` rescales the torques, and
+:func:`add_calibration_uncertainty` adds the common calibration error to a fit's covariance
+(``docs/identification.md``, "ident.workflow.torque_gain").
 """
 
 from __future__ import annotations
@@ -167,15 +135,17 @@ def calibration_directions(data: IdentData, spec: IdentSpec,
     spec, so one D serves every method fitted to the same data.
     """
     from ident.fit.driver import identify
+    from ident.fit.solvers import LeastSquares
 
     nominal = default_params() if nominal is None else nominal
     tau = np.asarray(data.tau, dtype=np.float64)
-    one = identify(data, "ls", spec=spec, nominal=nominal)
+    one = identify(data, LeastSquares(), spec=spec, nominal=nominal)
     cols = []
     for j in range(3):
         t2 = tau.copy()
         t2[:, j] *= 2.0
-        cols.append(identify(data._replace(tau=t2), "ls", spec=spec, nominal=nominal).theta
+        cols.append(identify(data._replace(tau=t2), LeastSquares(), spec=spec,
+                             nominal=nominal).theta
                     - one.theta)
     return one.names, np.stack(cols, axis=1)
 
@@ -206,8 +176,8 @@ def add_calibration_uncertainty(fit, data: IdentData, rel_std: float,
       term (partitioned inverse), and the conditional estimate at s-hat is the joint one.
 
     Args:
-        fit: :class:`ident.fit.driver.FitResult` of ``data`` (linear spec: nonlinear entries, which no
-            torque scale moves, are refused).
+        fit: :class:`ident.fit.driver.FitResult` of ``data`` (linear spec: nonlinear
+            entries, which no torque scale moves, are refused).
         data: the fitted data (after :func:`apply_torque_gains`).
         rel_std: [1] std of the common calibration error (for three independent per-motor
             errors of std e whose relative spread was removed: e / sqrt(3)).

@@ -12,13 +12,15 @@ import numpy as np
 import pytest
 
 import ident
-from experiments.cli.identify_run import identify_dataset, mapped_truth, write_identify_run
-from experiments.cli.main import main
+from experiments.cli import main
+from experiments.cli.identify_report import identify_rig_log, write_identify_run
 from ident.fit.export import load_fit
 from ident.logs.runlog import RunLog, make_meta, write_log
 from ident.model.dynamics import torque
 from ident.model.params_io import params_to_json_dict
 from ident.model.regressor import predict_torque
+from ident.workflow.identify_run import mapped_truth
+from ident.workflow.prepare import PrepConfig
 from ident.workflow.signal import profile_screw_angles
 
 SHIPPED = "datasets/synthetic/iso14242-walking-seed0/log.csv"
@@ -158,10 +160,11 @@ def test_export_without_params(tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def shipped_run():
-    return identify_dataset(SHIPPED, methods=("ls", "wls"), holdout_cycles=1,
+    return identify_rig_log(SHIPPED, solvers=("ls", "wls"), prep=PrepConfig(holdout_cycles=1),
                             validation_profile=None)
 
 
+@pytest.mark.slow
 def test_shipped_heldout_nrms(shipped_run):
     for m in ("ls", "wls"):
         (v,) = shipped_run.validation[m]
@@ -173,6 +176,7 @@ def test_shipped_heldout_nrms(shipped_run):
     assert shipped_run.truth is not None and len(shipped_run.truth["ls"]) == 14
 
 
+@pytest.mark.slow
 def test_shipped_fit_meets_the_accuracy_targets(shipped_run):
     """The simulated rig's log (2 fitting cycles, default sensors, 1 % torque gain errors):
     the relative torque gains come back within 4 std of the ones the seed drew, and with
@@ -201,6 +205,7 @@ def test_shipped_fit_meets_the_accuracy_targets(shipped_run):
             assert abs(r.error_pct) < 2, r
 
 
+@pytest.mark.slow
 def test_shipped_write_reports_unexported_fit(shipped_run, tmp_path):
     status = write_identify_run(shipped_run, tmp_path / "r")
     files = {p.name for p in (tmp_path / "r").iterdir()}
@@ -214,18 +219,22 @@ def test_shipped_write_reports_unexported_fit(shipped_run, tmp_path):
         write_identify_run(shipped_run, tmp_path / "r")
 
 
-@pytest.mark.parametrize("kw, match", [
-    ({"cutoff_hz": "fast"}, "cutoff_hz"), ({"cutoff_hz": -1.0}, "cutoff_hz"),
-    ({"cutoff_hz": True}, "cutoff_hz"), ({"torque_calibration_std": -0.1},
-                                         "torque_calibration_std"),
-    ({"torque_calibration_std": float("nan")}, "torque_calibration_std"),
-    ({"reversal_guard_s": -0.001}, "reversal_guard_s"),
-    ({"reversal_guard_s": float("inf")}, "reversal_guard_s"),
+@pytest.mark.parametrize("option, value, match", [
+    ("--torque-calibration-std", "-0.1", "torque_calibration_std"),
+    ("--torque-calibration-std", "nan", "torque_calibration_std"),
+    ("--reversal-guard-ms", "-1", "reversal_guard_s"),
+    ("--reversal-guard-ms", "inf", "reversal_guard_s"),
+    ("--min-screw-speed", "-1", "min_screw_speed"),
+    ("--holdout-cycles", "-1", "holdout_cycles"),
 ])
-def test_identify_dataset_option_errors_come_first(tmp_path, kw, match):
+def test_identify_option_errors_come_first(tmp_path, capsys, option, value, match):
     """Bad options are named before the log is even read (the path does not exist)."""
-    with pytest.raises(ValueError, match=match):
-        identify_dataset(tmp_path / "missing.csv", **kw)
+    rc = main(["identify", str(tmp_path / "missing.csv"), "--out", str(tmp_path / "r"),
+               option, value, "--no-progress"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert match in err and "missing.csv" not in err
+    assert not (tmp_path / "r").exists()
 
 
 def test_cli_cutoff_argument(capsys, tmp_path):

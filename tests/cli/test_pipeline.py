@@ -1,7 +1,7 @@
 """``hipsim pipeline``: end to end on a tiny config, and its configuration checks.
 
-The end-to-end run is the expensive test of the suite (~1-2 min, nearly all JIT compilation
-of the closed loops); it runs the real stages on a 3-cycle log so that the wiring, the run
+The end-to-end run (marked slow: nearly all of it is JIT compilation of the closed loops)
+runs the real stages on a 3-cycle log so that the wiring, the run
 directory and the report are checked, not the accuracy (benchmarks and studies do that).
 """
 
@@ -39,6 +39,7 @@ def run_dir(tmp_path_factory):
     return d / "run"
 
 
+@pytest.mark.slow
 def test_pipeline_writes_the_whole_run(run_dir):
     for rel in ("pipeline.json", "report.md", "feedforward.csv", "data/log.csv",
                 "data/log.json", "identify/params.json", "identify/report.md",
@@ -51,6 +52,30 @@ def test_pipeline_writes_the_whole_run(run_dir):
     assert not list(run_dir.parent.glob(".run.*"))  # no temporary directory left behind
 
 
+@pytest.mark.slow
+def test_pipeline_log_is_the_generate_log(run_dir):
+    """The generate stage gives what ``hipsim generate`` gives with the same options: the
+    tiny config's [generate] table is the shipped dataset's command."""
+    import numpy as np
+
+    from ident.logs.runlog import read_log
+    from ident.model.data import dataset_dir
+
+    shipped = dataset_dir() / "synthetic/iso14242-walking-seed0"
+    ours = json.loads((run_dir / "data/config.json").read_text())
+    theirs = json.loads((shipped / "config.json").read_text())
+    # the shipped file may name the default true rig by an older module path
+    assert ours.pop("true_params_source").endswith("true_rig.default_true_params()")
+    theirs.pop("true_params_source")
+    assert ours == theirs
+    if (run_dir / "data/log.csv").read_bytes() == (shipped / "log.csv").read_bytes():
+        return  # bit-identical (same platform and XLA build)
+    a, b = read_log(shipped / "log.csv"), read_log(run_dir / "data/log.csv")
+    np.testing.assert_allclose(a.theta, b.theta, rtol=0, atol=5 * 2 * np.pi / 2**17)
+    np.testing.assert_allclose(a.tau, b.tau, rtol=0, atol=2e-3)
+
+
+@pytest.mark.slow
 def test_report_starts_with_the_headline_and_holds_the_table(run_dir):
     report = (run_dir / "report.md").read_text()
     head = report.splitlines()[:8]
@@ -64,6 +89,7 @@ def test_report_starts_with_the_headline_and_holds_the_table(run_dir):
     assert rms["augmented-friction"] < rms["plain-pd"]
 
 
+@pytest.mark.slow
 def test_existing_run_is_refused_without_force(run_dir, capsys):
     assert cli.main(["pipeline", "--out", str(run_dir)]) == 2
     assert "--force" in capsys.readouterr().err

@@ -1,4 +1,4 @@
-"""The controller comparison (ctrl.compare.comparison, hipsim compare): structure, physics, files.
+"""The controller comparison (ctrl.compare, hipsim compare): structure, physics, files.
 
 One module-scoped comparison on the default true rig (ISO 14242-1, 1 cycle after the 0.2 s
 warm-up, default sensors): three variants, and two parameter draws of variant (b), the first
@@ -15,11 +15,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import ctrl.compare as X
 import ident
-from ctrl.compare import comparison as X
+from ctrl.compare import comparison as CMP
+from ctrl.compare.variants import PLATFORM
 from ctrl.control.gains import design_gains
 from ctrl.rig.true_rig import default_plant_config, default_true_params
 from experiments import cli
+from experiments.cli import compare_report as R
 
 VARIANTS = ("plain-pd", "augmented-friction", "augmented-oracle")
 COULOMB_SCALE = 1.1  # the second draw: screw Coulomb of the identified model + 10 %
@@ -48,7 +51,7 @@ def result(setup):
 
 
 def _rms(res, v):
-    return float(res.metrics[v].rms_norm_deg[X.PLATFORM])
+    return float(res.metrics[v].rms_norm_deg[PLATFORM])
 
 
 def test_window_and_progress(result):
@@ -110,19 +113,19 @@ def test_draw_of_the_point_estimate_reproduces_variant_b(result):
     # draw 1 over-compensates the screw Coulomb by 10 % (~0.03 N m on every screw at all
     # times): quasi-statically J^-1 0.03 / K_p ~ 0.01 deg, above the short Stribeck pulses
     # that (b) misses (0.06 N m only near the reversals)
-    assert u.metrics.rms_norm_deg[1, X.PLATFORM] > u.metrics.rms_norm_deg[0, X.PLATFORM]
-    x = u.metrics.rms_norm_deg[:, X.PLATFORM]
+    assert u.metrics.rms_norm_deg[1, PLATFORM] > u.metrics.rms_norm_deg[0, PLATFORM]
+    x = u.metrics.rms_norm_deg[:, PLATFORM]
     assert u.summary["min"] == x.min() and u.summary["max"] == x.max()
     assert u.summary["mean"] == pytest.approx(x.mean(), rel=1e-12)
 
 
 def test_second_comparison_compiles_nothing(setup, result):
     identified, plant, profile, design = setup
-    n_compiled = X._variants_chunk._cache_size()
+    n_compiled = CMP._variants_chunk._cache_size()
     other = identified.replace(screw_viscous=2 * identified.screw_viscous)
     res2 = X.run_comparison(other, plant, profile, n_cycles=1, design=design,
                             variants=VARIANTS)
-    assert X._variants_chunk._cache_size() == n_compiled
+    assert CMP._variants_chunk._cache_size() == n_compiled
     assert res2.uncertainty is None
     # the plain PD does not use the model's friction: the same run to rounding
     np.testing.assert_allclose(res2.metrics["plain-pd"].rms_deg,
@@ -132,8 +135,8 @@ def test_second_comparison_compiles_nothing(setup, result):
 def test_write_comparison_and_refusal(result, tmp_path):
     res, _ = result
     out = tmp_path / "cmp"
-    paths = X.write_comparison(res, out)
-    assert sorted(p.name for p in out.iterdir()) == sorted(X.FILES)  # no temporaries left
+    paths = R.write_comparison(res, out)
+    assert sorted(p.name for p in out.iterdir()) == sorted(R.FILES)  # no temporaries left
     rows = X.comparison_table(res)
     with open(out / "comparison.csv", newline="", encoding="utf-8") as f:
         back = list(csv.DictReader(f))
@@ -142,18 +145,18 @@ def test_write_comparison_and_refusal(result, tmp_path):
         assert b["variant"] == r["variant"] and float(b["rms_deg"]) == r["rms_deg"]
         assert b["reversal_deg"] == ("" if r["reversal_deg"] is None else repr(r["reversal_deg"]))
     doc = json.loads((out / "comparison.json").read_text(encoding="utf-8"))
-    assert doc["schema"] == X.SCHEMA and doc["rows"] == rows
+    assert doc["schema"] == R.SCHEMA and doc["rows"] == rows
     assert doc["uncertainty"]["n_samples"] == 2
     assert doc["headline"]["ratios"] == X.headline(res)["ratios"]
     for name in ("tracking_error.png", "torque.png"):
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     before = {p.name: p.read_bytes() for p in paths}
     with pytest.raises(FileExistsError, match="comparison"):
-        X.write_comparison(res, out)
+        R.write_comparison(res, out)
     assert {p.name: p.read_bytes() for p in paths} == before
-    X.write_comparison(res, out, overwrite=True)
+    R.write_comparison(res, out, overwrite=True)
     with pytest.raises(FileNotFoundError):
-        X.write_comparison(res, tmp_path / "missing" / "cmp")
+        R.write_comparison(res, tmp_path / "missing" / "cmp")
 
 
 def test_draws_from_covariance_statistics(setup):
@@ -250,20 +253,19 @@ def test_bad_arguments(setup):
 
 
 def test_cli_refuses_existing_output_and_reads_plain_params(tmp_path, capsys, result):
-    from experiments.cli.main import cmd_compare
     from ident.model.params_io import save_params
 
     pfile = tmp_path / "params.json"
     save_params(default_true_params(), pfile)
-    params, record = cmd_compare.load_identified(pfile)
+    params, record = X.load_identified(pfile)
     assert record is None
     np.testing.assert_array_equal(params.screw_coulomb, default_true_params().screw_coulomb)
-    draws, why = cmd_compare.parameter_draws(record, 100, 0)
+    draws, why = X.parameter_draws(record, 100, 0)
     assert draws is None and "no covariance" in why
     (tmp_path / "compare").mkdir()
     (tmp_path / "compare" / "torque.png").write_bytes(b"old")
     assert cli.main(["compare", "--params", str(pfile), "--no-progress"]) == 2
     assert "--force" in capsys.readouterr().err
     assert (tmp_path / "compare" / "torque.png").read_bytes() == b"old"
-    text = cmd_compare.format_result(result[0])
+    text = X.format_comparison(result[0])
     assert all(v in text for v in VARIANTS) and "MISSED" in text

@@ -60,7 +60,7 @@ def test_late_configuration_warns_and_changes_nothing(monkeypatch):
     jnp.zeros(1).block_until_ready()
     monkeypatch.setenv("XLA_FLAGS", "--xla_foo=1")
     monkeypatch.delenv(ENV_SMALL_LOOPS, raising=False)
-    with pytest.warns(RuntimeWarning, match=r"about 2\.6x slower"):
+    with pytest.warns(RuntimeWarning, match=r"runs several times slower"):
         assert configure_small_loops() is None
     assert os.environ["XLA_FLAGS"] == "--xla_foo=1"
 

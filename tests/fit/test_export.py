@@ -32,6 +32,7 @@ from ident.fit.export import (
     fit_to_dict,
     load_fit,
 )
+from ident.fit.solvers import WeightedLeastSquares
 from ident.model.dynamics import inverse_dynamics
 from ident.model.params import FIELD_DOCS
 from ident.model.regressor import predict_torque
@@ -57,7 +58,7 @@ def data():
 def fit(data):
     # default selection (with its non-identifiable lever entries and the eq. 16 pair) and a
     # prior, so every section of the file is populated
-    f = identify(data, "wls", prior=Prior(rel_std=0.5))
+    f = identify(data, WeightedLeastSquares(), prior=Prior(rel_std=0.5))
     assert f.code == IdentCode.SUCCESS, f.message
     return f
 
@@ -80,7 +81,7 @@ def test_round_trip_is_exact(fit, data, tmp_path, fmt):
     assert [list(e["ci95"]) for e in rec.identified] == fit.ci95.tolist()
     assert rec.code == IdentCode.SUCCESS and rec.method == "wls" and rec.spec == fit.spec
     assert rec.prior == {"rel_std": 0.5, "mean": "nominal"}
-    assert rec.settings == fit.settings.to_dict()
+    assert rec.settings == fit.solver.to_dict()
     assert rec.dataset_hash == content_hash(data) and rec.n_samples == data.n_samples
     assert rec.software_version == importlib.metadata.version("hipsim")
     assert rec.created_utc.endswith("Z")

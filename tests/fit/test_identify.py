@@ -19,10 +19,17 @@ import pytest
 import ident
 from ident.fit import nonlinear as fnl
 from ident.fit.data import IdentData
-from ident.fit.driver import FitSettings, IdentCode, Prior, identify, residual_stats
+from ident.fit.driver import IdentCode, Prior, identify, residual_stats
 from ident.fit.export import export_fit
 from ident.fit.identifiability import screw_r_factors
 from ident.fit.linear import fit_ols
+from ident.fit.solvers import (
+    Adam,
+    LeastSquares,
+    LevenbergMarquardt,
+    WeightedLeastSquares,
+    solver_from_name,
+)
 from ident.model.regressor import (
     DEFAULT_LINEAR,
     IdentSpec,
@@ -85,7 +92,7 @@ def clean():
 @pytest.mark.parametrize("method", ["ls", "wls", "lm"])
 def test_round_trip_without_noise(clean, method):
     """Structure = plant, no noise: the base parameters come back to 1e-6 relative."""
-    fit = identify(clean, method, spec=SPEC_EQ, nominal=NOMINAL)
+    fit = identify(clean, solver_from_name(method), spec=SPEC_EQ, nominal=NOMINAL)
     assert fit.code == IdentCode.SUCCESS, fit.message
     assert fit.report.rank == 17
     err = np.abs(fit.theta - true_base(fit, truth())) / np.abs(true_base(fit, truth()))
@@ -106,20 +113,20 @@ def test_nonlinear_width_and_stribeck_by_lm():
     spec = IdentSpec(linear=SPEC13.linear + tuple(("screw_stribeck", (i,)) for i in range(3)),
                      nonlinear=(("screw_width", ()), ("screw_stribeck_velocity", ())))
     data = make_data(p, cycles=1)
-    fit = identify(data, "lm", spec=spec, nominal=NOMINAL)
+    fit = identify(data, LevenbergMarquardt(), spec=spec, nominal=NOMINAL)
     assert fit.code == IdentCode.SUCCESS, fit.message
     tb = true_base(fit, p)
     assert fit.names[-2:] == ("screw_width", "screw_stribeck_velocity")
     assert np.max(np.abs(fit.theta - tb) / np.abs(tb)) < 1e-6  # as the linear round trip
     with pytest.raises(ValueError, match="nonlinear entries"):
-        identify(data, "ls", spec=spec, nominal=NOMINAL)
+        identify(data, LeastSquares(), spec=spec, nominal=NOMINAL)
 
 
 def test_constant_load_is_reported_not_papered_over():
     """Constant F_e: c_0 cannot be separated from c_F; identify says so and keeps c_0."""
     f = 1500.0
     p = truth(False)
-    fit = identify(make_data(p, cycles=2, load=f), "ls", spec=SPEC13, nominal=NOMINAL)
+    fit = identify(make_data(p, cycles=2, load=f), LeastSquares(), spec=SPEC13, nominal=NOMINAL)
     assert fit.report.dependent_names == ("c_0",)
     assert "c_0" in fit.message and "not identifiable" in fit.message
     assert "c_0: cannot be separated from c_F" in fit.report.text()
@@ -145,7 +152,7 @@ def noisy():
 
 @pytest.fixture(scope="module")
 def fits(noisy):
-    return {m: identify(noisy, m, spec=SPEC13, nominal=NOMINAL) for m in
+    return {m: identify(noisy, solver_from_name(m), spec=SPEC13, nominal=NOMINAL) for m in
             ("ls", "wls", "lm", "adam")}
 
 
@@ -212,7 +219,8 @@ def test_monte_carlo_spread_and_coverage(noisy):
 
 
 def test_prior_tightens_weak_parameters_only(noisy, fits):
-    fit = identify(noisy, "wls", spec=SPEC13, nominal=NOMINAL, prior=Prior(rel_std=0.3))
+    fit = identify(noisy, WeightedLeastSquares(), spec=SPEC13, nominal=NOMINAL,
+                   prior=Prior(rel_std=0.3))
     ref = fits["wls"]
     k0, ks = fit.names.index("c_0"), fit.names.index("slider_mass")
     assert fit.std[k0] < 0.9 * ref.std[k0]  # c_0: weakly excited, the prior matters
@@ -226,8 +234,7 @@ def test_prior_tightens_weak_parameters_only(noisy, fits):
 
 
 def test_diverging_adam_returns_a_code_not_nan(noisy, tmp_path):
-    fit = identify(noisy, "adam", spec=SPEC13, nominal=NOMINAL,
-                   settings=FitSettings(learning_rate=1e6))
+    fit = identify(noisy, Adam(learning_rate=1e6), spec=SPEC13, nominal=NOMINAL)
     assert fit.code == IdentCode.DIVERGED
     assert "diverged" in fit.message and "finite iterate" in fit.message
     for name in ident.model.params.FIELD_DOCS:
@@ -240,8 +247,7 @@ def test_diverging_adam_returns_a_code_not_nan(noisy, tmp_path):
 
 
 def test_adam_iteration_limit(noisy):
-    fit = identify(noisy, "adam", spec=SPEC13, nominal=NOMINAL,
-                   settings=FitSettings(adam_max_steps=50))
+    fit = identify(noisy, Adam(max_steps=50), spec=SPEC13, nominal=NOMINAL)
     assert fit.code == IdentCode.MAX_STEPS and fit.iterations == 50
     assert fit.loss_history.shape == (50,) and np.all(np.isfinite(fit.loss_history))
     assert fit.loss_history[-1] < fit.loss_history[0]  # it was descending when stopped
@@ -271,14 +277,16 @@ def test_residual_paths_agree(noisy, fits):
 
 
 def test_bad_inputs_are_named(noisy):
-    with pytest.raises(ValueError, match="method"):
+    with pytest.raises(TypeError, match="solver_from_name"):
         identify(noisy, "svd")
+    with pytest.raises(ValueError, match="method"):
+        solver_from_name("svd")
     bad = noisy._replace(tau=np.where(np.arange(noisy.n_samples)[:, None] == 5, np.nan,
                                       noisy.tau))
     with pytest.raises(ValueError, match=r"IdentData.tau: non-finite value nan at sample 5"):
-        identify(bad, "ls")
-    with pytest.raises(ValueError, match="FitSettings.path"):
-        FitSettings(path="symbolic")
+        identify(bad, LeastSquares())
+    with pytest.raises(ValueError, match="LevenbergMarquardt.path"):
+        LevenbergMarquardt(path="symbolic")
 
 
 def test_second_call_compiles_nothing(noisy, fits):
@@ -286,7 +294,7 @@ def test_second_call_compiles_nothing(noisy, fits):
     sizes = (regressor._cache_size(), screw_r_factors._cache_size(),
              fnl._lm_jit._cache_size())
     other = noisy._replace(tau=noisy.tau + 1e-3)
-    fit = identify(other, "lm", spec=SPEC13, nominal=NOMINAL)
+    fit = identify(other, LevenbergMarquardt(), spec=SPEC13, nominal=NOMINAL)
     assert fit.code == IdentCode.SUCCESS
     assert (regressor._cache_size(), screw_r_factors._cache_size(),
             fnl._lm_jit._cache_size()) == sizes

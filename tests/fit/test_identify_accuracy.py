@@ -17,6 +17,7 @@ from experiments.studies.identification import (
     summarise,
 )
 from ident.fit.driver import identify
+from ident.fit.solvers import LeastSquares
 
 SEEDS = 400
 SIGMA = 0.005  # [N m] the simulated drives' torque noise
@@ -33,7 +34,7 @@ def test_vmapped_ls_is_identify_ls(study):
     prob, beta, std, crb, _ = study
     tau = np.asarray(noisy_torque(prob, SIGMA, np.arange(2)))
     for s in range(2):
-        fit = identify(prob.data._replace(tau=tau[s]), "ls", nominal=prob.nominal)
+        fit = identify(prob.data._replace(tau=tau[s]), LeastSquares(), nominal=prob.nominal)
         # same normal equations solved two ways (one QR vs TSQR + R-space solve): rounding
         # differences ~1e-12 of the std; 1e-6 of the CRB is far below any statistical effect
         np.testing.assert_allclose(fit.theta, beta[s], rtol=0, atol=1e-6 * crb.min())

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 import ident.logs.runlog as logs
+from ident.logs.tdms import import_tdms
 from ident.logs.runlog import COLUMNS, LogFormatError, RunLog, make_meta, read_log, write_log
 
 FS = 1000.0
@@ -174,7 +175,7 @@ def test_tdms_import(tmp_path, run, waveform, kind):
         mapping.write_text(_toml(m))
     else:
         mapping = m
-    log = logs.import_tdms(tdms, mapping, out=tmp_path / "rig.parquet")
+    log = import_tdms(tdms, mapping, out=tmp_path / "rig.parquet")
     assert log.meta["source"] == "tdms"
     assert log.meta["extra"]["tdms"]["file"] == "rig.tdms"
     assert log.meta["extra"]["tdms"]["properties"] == {"operator": "test"}
@@ -199,13 +200,13 @@ def test_tdms_timestamp_channel_and_waveform_spec(tmp_path, run):
         w.write_segment([ChannelObject("Data", "Timestamp", stamps)])
     m = _mapping(True)
     m["channels"]["t_s"] = {"channel": "Timestamp"}
-    log = logs.import_tdms(tdms, m)
+    log = import_tdms(tdms, m)
     np.testing.assert_array_equal(log.t, run.t)  # integer-tick differences: exact
     m["channels"]["t_s"] = {"waveform": "Load_kN", "group": "Data"}
-    np.testing.assert_array_equal(logs.import_tdms(tdms, m).t, run.t)
+    np.testing.assert_array_equal(import_tdms(tdms, m).t, run.t)
     m["channels"]["t_s"] = {"waveform": "Timestamp"}
     with pytest.raises(LogFormatError, match="wf_increment"):
-        logs.import_tdms(tdms, m)
+        import_tdms(tdms, m)
 
 
 def test_tdms_missing_channel_named(tmp_path, run):
@@ -214,13 +215,13 @@ def test_tdms_missing_channel_named(tmp_path, run):
     m = _mapping(False)
     m["channels"]["tau2_Nm"]["channel"] = "Motor2_Torque"
     with pytest.raises(LogFormatError, match="Motor2_Torque") as e:
-        logs.import_tdms(tdms, m)
+        import_tdms(tdms, m)
     assert e.value.kind == "missing_channel" and e.value.column == "tau2_Nm"
     assert "Motor2_Torque_Nmm" in str(e.value)  # lists what is there
     m = _mapping(False)
     del m["channels"]["load_N"]
     with pytest.raises(LogFormatError, match="load_N") as e:
-        logs.import_tdms(tdms, m)
+        import_tdms(tdms, m)
     assert e.value.kind == "mapping"
 
 
@@ -231,7 +232,7 @@ def test_tdms_unscaled_degrees_rejected(tmp_path, run):
     m = _mapping(False)
     del m["channels"]["fe2_rad"]["scale"]
     with pytest.raises(LogFormatError, match="degrees") as e:
-        logs.import_tdms(tdms, m)
+        import_tdms(tdms, m)
     assert e.value.column == "fe2_rad" and "rig.tdms" in str(e.value)
 
 

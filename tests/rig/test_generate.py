@@ -5,12 +5,13 @@ and one warm-up + one logged cycle, so each costs about a second after the first
 """
 
 import json
+import re
 
 import numpy as np
 import pytest
 
 from ctrl.rig.true_rig import default_true_params
-from experiments.cli.main import main
+from experiments.cli import main
 from ident.logs.runlog import COLUMNS, read_log
 from ident.model.data import dataset_dir
 from ident.model.params_io import params_to_json_dict, save_params
@@ -155,3 +156,86 @@ def test_shipped_dataset_regenerates(tmp_path):
     np.testing.assert_allclose(a.theta, b.theta, rtol=0, atol=5 * step)
     np.testing.assert_allclose(a.tau, b.tau, rtol=0, atol=2e-3)  # 2 mN m < 5 mN m noise
     np.testing.assert_allclose(a.ref_q, b.ref_q, rtol=0, atol=1e-12)
+
+
+def test_library_call_gives_the_cli_table(run_a, tmp_path):
+    """``ctrl.generate_log`` on the options' objects gives the table ``hipsim generate`` wrote."""
+    import ctrl
+    import ident
+    from ident.logs.runlog import write_log
+
+    plant = ctrl.default_plant_config(default_true_params())
+    profile = ident.builtin_profile("iso14242-walking")
+    done = []
+    log = ctrl.generate_log(plant, ctrl.SensorConfig.default(), profile, 1, 0,
+                            progress=lambda k, n: done.append((k, n)))
+    assert done[-1] == (2, 2)  # one warm-up + one logged cycle, counted per cycle
+    cli_log = read_log(run_a / "log.csv")
+    for field in ("t", "theta", "tau", "load", "attitude", "ref_q", "ref_load"):
+        np.testing.assert_array_equal(getattr(log, field), getattr(cli_log, field), field)
+    write_log(log, tmp_path / "log.csv")
+    assert (tmp_path / "log.csv").read_bytes() == (run_a / "log.csv").read_bytes()
+
+
+def test_generate_log_rejects_bad_counts():
+    import ctrl
+    import ident
+
+    plant = ctrl.default_plant_config()
+    prof = ident.iso14242_walking()
+    with pytest.raises(ValueError, match="cycles"):
+        ctrl.generate_log(plant, ctrl.SensorConfig.ideal(), prof, 0, 0)
+    with pytest.raises(ValueError, match="skip_cycles"):
+        ctrl.generate_log(plant, ctrl.SensorConfig.ideal(), prof, 1, 0, skip_cycles=-1)
+
+
+def test_configs_read_back_from_the_sidecar(run_a):
+    """PlantConfig/SensorConfig.from_dict invert what to_runlog writes into ``extra``."""
+    from ctrl import PlantConfig, SensorConfig
+    from ctrl.rig.true_rig import default_plant_config
+
+    extra = read_log(run_a / "log.csv").meta["extra"]
+    plant = PlantConfig.from_dict(extra["plant"], default_true_params())
+    assert plant.to_dict() == extra["plant"] == default_plant_config().to_dict()
+    sensors = SensorConfig.from_dict(extra["sensors"])
+    assert sensors.to_dict() == extra["sensors"] == SensorConfig.default().to_dict()
+    lugre = default_plant_config(friction_law="lugre", substeps=9)
+    assert PlantConfig.from_dict(lugre.to_dict(), lugre.params).to_dict() == lugre.to_dict()
+
+
+@pytest.mark.parametrize("change, needle", [
+    ({"delay": "1"}, "key 'delay': expected an integer"),
+    ({"substeps": 6.0}, "key 'substeps': expected an integer"),
+    ({"friction_law": 3}, "key 'friction_law': expected a string"),
+    ({"sign_width": [0.25]}, "key 'sign_width': expected a number"),
+    ({"lugre_sigma0": [1.0, 2.0]}, "key 'lugre_sigma0': expected a list of 3 numbers"),
+    ({"torque_limit": None}, "key 'torque_limit': expected a number"),
+    ({"bogus": 1.0}, "unknown key(s) ['bogus']"),
+    ({"friction_law": "coulomb"}, "friction_law"),
+])
+def test_plant_from_dict_names_the_bad_key(change, needle):
+    from ctrl import PlantConfig
+    from ctrl.rig.true_rig import default_plant_config
+
+    d = {**default_plant_config().to_dict(), **change}
+    with pytest.raises(ValueError, match=re.escape(needle)):
+        PlantConfig.from_dict(d, default_true_params())
+    d = default_plant_config().to_dict()
+    del d["hydraulic_tau"]
+    with pytest.raises(ValueError, match=re.escape("missing key(s) ['hydraulic_tau']")):
+        PlantConfig.from_dict(d, default_true_params())
+
+
+@pytest.mark.parametrize("change, needle", [
+    ({"torque_noise": "0.005"}, "key 'torque_noise': expected a number"),
+    ({"load_noise": True}, "key 'load_noise': expected a number"),
+    ({"ahrs_noise": -1.0}, "SensorConfig.ahrs_noise: expected a finite value >= 0"),
+    ({"extra_noise": 1.0}, "unknown key(s) ['extra_noise']"),
+])
+def test_sensor_from_dict_names_the_bad_key(change, needle):
+    from ctrl import SensorConfig
+
+    with pytest.raises(ValueError, match=re.escape(needle)):
+        SensorConfig.from_dict({**SensorConfig.default().to_dict(), **change})
+    with pytest.raises(ValueError, match="expected a dict"):
+        SensorConfig.from_dict([1.0])

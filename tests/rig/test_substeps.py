@@ -2,8 +2,8 @@
 
 The plant integrates calm periods (every screw fast, the platforms turning) with
 ``coarse_substeps`` RK4 sub-steps and the periods near reversals with ``substeps``
-(:func:`ctrl.rig.plant.plant_substeps`); :func:`ctrl.rig.closed_loop.simulate_batch` splits a batch of
-runs across devices (:mod:`ctrl.rig.parallel`).
+(:func:`ctrl.rig.plant.plant_substeps`); :func:`ctrl.rig.closed_loop.simulate_batch` splits a
+batch of runs across devices (:mod:`ctrl.rig.parallel`).
 """
 
 import dataclasses
@@ -131,8 +131,8 @@ _SPLIT = textwrap.dedent("""
     os.environ["HIPSIM_HOST_DEVICES"] = "2"
     from ident.core.runtime import configure_host_devices
     configure_host_devices()
-    import sys
-    assert "jax" not in sys.modules  # ident.core.runtime must not start JAX
+    from ident.core.xla_options import backend_started
+    assert not backend_started()  # importing ident sets flags, computes nothing
     import jax, numpy as np, ident
     from ctrl.rig.sensors import SensorConfig
     from ctrl.rig.closed_loop import simulate, simulate_batch
@@ -150,6 +150,7 @@ _SPLIT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow
 def test_batch_split_over_two_devices_equals_vmap():
     """In a fresh process showing two CPU devices: the same runs as vmap, lane by lane.
 

@@ -21,6 +21,7 @@ from ident.fit.identifiability import (
     screw_r_factors,
     screw_r_factors_chunked,
 )
+from ident.fit.solvers import LeastSquares, solver_from_name
 from ident.logs.runlog import read_log
 from ident.model.regressor import (
     _torque_jit,
@@ -31,7 +32,8 @@ from ident.model.regressor import (
     regressor,
     regressor_chunked,
 )
-from ident.workflow.cutoff import moving_mask, screw_speed_min, select_cutoff
+from ident.workflow.cutoff import select_cutoff
+from ident.workflow.prepare import PrepConfig, moving_mask, screw_speed_min
 from ident.workflow.torque_gain import apply_torque_gains, estimate_torque_gains
 
 SHIPPED = "datasets/synthetic/iso14242-walking-seed0/log.csv"
@@ -72,10 +74,10 @@ def test_gains_within_their_std_with_noise():
 def test_gains_fix_the_shared_parameters(clean):
     """Unequal gains bend the shared parameters; after the rescaling they come back."""
     scaled = clean._replace(tau=clean.tau * (1 + G))
-    base = identify(clean, "ls", spec=SPEC13, nominal=NOMINAL)
-    bent = identify(scaled, "ls", spec=SPEC13, nominal=NOMINAL)
+    base = identify(clean, LeastSquares(), spec=SPEC13, nominal=NOMINAL)
+    bent = identify(scaled, LeastSquares(), spec=SPEC13, nominal=NOMINAL)
     fixed = identify(apply_torque_gains(scaled, estimate_torque_gains(scaled, SPEC13, NOMINAL)),
-                     "ls", spec=SPEC13, nominal=NOMINAL)
+                     LeastSquares(), spec=SPEC13, nominal=NOMINAL)
     k = bent.names.index("c_0")
     # without the rescaling c_0 is off by more than the 1 % gain spread
     assert abs(bent.theta[k] / base.theta[k] - 1) > 0.01
@@ -134,12 +136,12 @@ def test_fused_regressor_r_pass_equals_the_two_step_one(clean):
 def test_identify_of_a_new_sample_count_compiles_nothing(clean):
     jitted = (regressor, _r_update, _r_update_valid, _torque_jit)
     for method in ("wls", "lm"):
-        identify(clean, method, spec=SPEC13, nominal=NOMINAL)
+        identify(clean, solver_from_name(method), spec=SPEC13, nominal=NOMINAL)
     sizes = [f._cache_size() for f in jitted]
     for n in (777, 1601):
         sub = clean._replace(**{f: np.asarray(getattr(clean, f))[:n] for f in clean._fields})
         for method in ("wls", "lm"):
-            identify(sub, method, spec=SPEC13, nominal=NOMINAL)
+            identify(sub, solver_from_name(method), spec=SPEC13, nominal=NOMINAL)
     assert [f._cache_size() for f in jitted] == sizes
 
 
@@ -167,7 +169,8 @@ def shipped():
 def test_cross_validation_prefers_the_higher_cutoff_on_closed_loop_data(shipped):
     """On the simulated rig's closed-loop log the reversals put real acceleration content
     far above the gait's harmonics: 20 Hz misses it, 100 Hz does not (ident.cutoff)."""
-    c = select_cutoff(shipped, ident.default_params(), (20.0, 100.0), min_screw_speed=10.0)
+    c = select_cutoff(shipped, ident.default_params(),
+                      PrepConfig(cutoff_candidates=(20.0, 100.0), min_screw_speed=10.0))
     assert c.cutoff_hz == 100.0
     assert c.cv_rms.shape == (2, 3) and c.n_samples.shape == (2,)
     assert c.cv_nrms[1] < 0.7 * c.cv_nrms[0]
@@ -180,13 +183,14 @@ def test_cross_validation_prefers_the_higher_cutoff_on_closed_loop_data(shipped)
 def test_cross_validation_input_errors(shipped):
     nom = ident.default_params()
     with pytest.raises(ValueError, match="outside"):
-        select_cutoff(shipped, nom, (100.0, 600.0))
+        select_cutoff(shipped, nom, PrepConfig(cutoff_candidates=(100.0, 600.0)))
     with pytest.raises(ValueError, match="at least one"):
-        select_cutoff(shipped, nom, ())
+        select_cutoff(shipped, nom, PrepConfig(cutoff_candidates=()))
     with pytest.raises(ValueError, match="not longer than one fold block"):
-        select_cutoff(shipped, nom, (100.0,), fold_s=10.0)
+        select_cutoff(shipped, nom, PrepConfig(cutoff_candidates=(100.0,)), fold_s=10.0)
     with pytest.raises(ValueError, match="need at least 100 each"):
-        select_cutoff(shipped, nom, (100.0,), min_screw_speed=1e4)
+        select_cutoff(shipped, nom, PrepConfig(cutoff_candidates=(100.0,),
+                                               min_screw_speed=1e4))
 
 
 def test_regressor_chunked_rejects_empty():
@@ -200,10 +204,10 @@ def test_calibration_uncertainty_is_the_common_scale_direction(clean):
     the added covariance is rel_std^2 J J^T along exactly that direction."""
     from ident.workflow.torque_gain import add_calibration_uncertainty
 
-    fit = identify(clean, "ls", spec=SPEC13, nominal=NOMINAL)
+    fit = identify(clean, LeastSquares(), spec=SPEC13, nominal=NOMINAL)
     out = add_calibration_uncertainty(fit, clean, 0.005, NOMINAL)
     eps = 0.01
-    moved = identify(clean._replace(tau=clean.tau * (1 + eps)), "ls", spec=SPEC13,
+    moved = identify(clean._replace(tau=clean.tau * (1 + eps)), LeastSquares(), spec=SPEC13,
                      nominal=NOMINAL).theta - fit.theta
     J = moved / eps
     np.testing.assert_allclose(out.cov - fit.cov, 0.005**2 * np.outer(J, J), rtol=1e-8,
@@ -226,14 +230,14 @@ def test_estimated_gain_uncertainty_is_propagated_through_each_motors_direction(
         clean.tau.shape))
     gains = estimate_torque_gains(noisy, SPEC13, NOMINAL)
     data = apply_torque_gains(noisy, gains)
-    fit = identify(data, "ls", spec=SPEC13, nominal=NOMINAL)
+    fit = identify(data, LeastSquares(), spec=SPEC13, nominal=NOMINAL)
     names, D = calibration_directions(data, SPEC13, NOMINAL)
     assert names == fit.names
     eps = 1e-3
     for j in range(3):
         t2 = np.array(data.tau)
         t2[:, j] *= 1 + eps
-        moved = identify(data._replace(tau=t2), "ls", spec=SPEC13, nominal=NOMINAL).theta
+        moved = identify(data._replace(tau=t2), LeastSquares(), spec=SPEC13, nominal=NOMINAL).theta
         np.testing.assert_allclose((moved - fit.theta) / eps, D[:, j], rtol=1e-7,
                                    atol=1e-9 * np.abs(D).max())
     out = add_calibration_uncertainty(fit, data, 0.004, NOMINAL, (names, D), gains)

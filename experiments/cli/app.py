@@ -1,6 +1,8 @@
-"""The ``hipsim`` command line. Each subcommand lives in its own module ``experiments/cli/cmd_*.py``
-exposing ``NAME``, ``HELP``, ``add_arguments(parser)`` and ``run(args) -> int``; register it in
-``_COMMANDS`` below."""
+"""The ``hipsim`` command line.
+
+Each subcommand lives in its own module ``experiments/cli/cmd_*.py`` exposing ``NAME``,
+``HELP``, ``add_arguments(parser)`` and ``run(args) -> int``; register it in ``_COMMANDS``.
+"""
 
 from __future__ import annotations
 

@@ -1,0 +1,92 @@
+"""A synthetic identification log of the simulated rig: closed loop, checks, :class:`RunLog`.
+
+:func:`generate_log` runs the data-collection PD on a plant for a warm-up plus the logged
+cycles, in chunks of one cycle, refuses a diverged run and returns the measured signals as
+a log (``ident.logs.runlog``), the warm-up dropped. Writing files is the caller's concern.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import jax
+import numpy as np
+
+from ctrl.rig.closed_loop import n_steps_of, simulate, to_runlog
+from ctrl.rig.plant import PlantConfig
+from ctrl.rig.sensors import SensorConfig
+from ctrl.rig.true_rig import default_collector
+from ctrl.rig.types import Controller
+from ident.model.profiles import Profile
+from ident.model.workspace import check_workspace
+
+__all__ = ["generate_log"]
+
+
+def generate_log(plant_cfg: PlantConfig, sensor_cfg: SensorConfig, profile: Profile,
+                 cycles: int, seed: int, *, skip_cycles: int = 1,
+                 collector: Controller | None = None,
+                 progress: Callable[[int, int], None] | None = None,
+                 control_rate_hz: float = 1000.0,
+                 notes: str = "synthetic log of the simulated true rig",
+                 extra: dict | None = None):
+    """Simulate ``skip_cycles + cycles`` cycles and return the log of the last ``cycles``.
+
+    Args:
+        plant_cfg: the simulated rig (its ``params`` go into the sidecar as the truth).
+        sensor_cfg: the sensors.
+        profile: the motion profile; its period must hold whole control samples.
+        cycles: logged cycles (>= 1).
+        seed: PRNG seed of the run (``PRNGKey(seed)``), recorded in the sidecar.
+        skip_cycles: warm-up cycles simulated and dropped (>= 0).
+        collector: the data-collection controller; default
+            :func:`ctrl.rig.true_rig.default_collector` of the profile.
+        progress: called as ``progress(done_cycles, total_cycles)`` after each cycle.
+        control_rate_hz: [Hz] control and log sample rate.
+        notes: free text for the sidecar.
+        extra: more keys for the sidecar's ``extra`` (e.g. the regenerating command).
+
+    Returns:
+        The :class:`ident.logs.runlog.RunLog` (time restarts at 0 s after the warm-up).
+
+    Raises:
+        ValueError: bad counts, a profile outside the rig's workspace or without whole
+            samples per period, or a run that diverged or left the workspace.
+    """
+    for name, v, lo in (("cycles", cycles, 1), ("skip_cycles", skip_cycles, 0)):
+        if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < lo:
+            raise ValueError(f"generate_log: {name}: expected an integer >= {lo}, got {v!r}")
+    chunk = n_steps_of(profile, 1, control_rate_hz)  # raises without whole samples per cycle
+    q_ref, _, _ = profile.angles(profile.sample(1000))
+    rep = check_workspace(plant_cfg.params, q_ref,
+                          what=f"profile {profile.name!r} on the true rig")
+    if not rep.ok:
+        raise ValueError(rep.message)
+    collector = default_collector(profile) if collector is None else collector
+    total = int(skip_cycles) + int(cycles)
+
+    def on_chunk(done, n):
+        if progress is not None:
+            progress(round(done / chunk), total)
+
+    sim = simulate(plant_cfg, collector, profile, total, jax.random.PRNGKey(seed), sensor_cfg,
+                   control_rate_hz=control_rate_hz, chunk_steps=chunk, on_chunk=on_chunk)
+    sim = jax.device_get(sim)
+    _check_run(sim, plant_cfg, control_rate_hz)
+    return to_runlog(sim, profile, seed=int(seed), plant_cfg=plant_cfg, sensor_cfg=sensor_cfg,
+                     controller_name=collector.name, skip_cycles=int(skip_cycles),
+                     control_rate_hz=control_rate_hz, notes=notes, extra=extra)
+
+
+def _check_run(sim, plant_cfg: PlantConfig, rate: float) -> None:
+    """Refuse a diverged run (e.g. too few sub-steps for the friction's stiffness)."""
+    bad = ~np.all(np.isfinite(np.asarray(sim.q)) & np.isfinite(np.asarray(sim.qd)), axis=-1)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise ValueError(f"the simulation diverged at sample {k} (t = {k / rate:.3f} s): "
+                         f"non-finite state; increase the plant's substeps (now "
+                         f"{plant_cfg.substeps})")
+    rep = check_workspace(plant_cfg.params, np.asarray(sim.q), what="the simulated rig")
+    if not rep.ok:
+        raise ValueError(f"{rep.message}; the run is not usable (unstable control or too "
+                         f"few substeps, now {plant_cfg.substeps})")
