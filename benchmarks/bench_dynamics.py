@@ -3,7 +3,8 @@
 In one process, for N = 1e3 ... 1e6 samples of the ISO 14242-1 cycle (every friction law
 active): samples/s of a full numpy implementation of the same model (written here, checked
 to agree with the library to 1e-10 relative before any timing), samples/s of
-``jax.jit(ident.model.dynamics.torque)`` and of ``jax.jit(ident.model.dynamics.inverse_dynamics_core)``
+``jax.jit(ident.model.dynamics.torque)`` and of
+``jax.jit(ident.model.dynamics.inverse_dynamics_core)``
 (all parts), their ratio to numpy, and the JIT compile time. float64 throughout. The
 machine is shared: each figure is the best of several repeats, and the load average is
 printed. Run:

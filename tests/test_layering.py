@@ -94,6 +94,10 @@ def test_imports_follow_the_dependency_order(layer):
     assert not bad, f"{layer} imports upward or sideways: {sorted(set(bad))}"
 
 
+def _parent(module: str, k: int) -> str:
+    return ".".join(module.split(".")[:k])
+
+
 def _graph() -> dict[str, set[str]]:
     g = {}
     for mod, path in MODULES.items():
@@ -101,8 +105,8 @@ def _graph() -> dict[str, set[str]]:
         for module, names in _imports(path):
             deps |= {t for t in _targets(module, names) if t in MODULES and t != mod}
         # importing a.b.c also runs a and a.b first
-        g[mod] = deps | {".".join(d.split(".")[:k]) for d in deps for k in range(1, d.count(".") + 1)}
-        g[mod] -= {mod} | {".".join(mod.split(".")[:k]) for k in range(1, mod.count(".") + 1)}
+        g[mod] = deps | {_parent(d, k) for d in deps for k in range(1, d.count(".") + 1)}
+        g[mod] -= {mod} | {_parent(mod, k) for k in range(1, mod.count(".") + 1)}
     return g
 
 
@@ -188,7 +192,8 @@ def test_facades_re_export_explicitly():
 
 def test_the_order_check_sees_a_violation(tmp_path):
     f = tmp_path / "m.py"
-    f.write_text("def g():\n    from ctrl.rig.plant import PlantConfig\n    import experiments.cli\n")
+    f.write_text("def g():\n    from ctrl.rig.plant import PlantConfig\n"
+                 "    import experiments.cli\n")
     assert {m for m, _ in _imports(f)} == {"ctrl.rig.plant", "experiments.cli"}
     assert not _allowed("ident.model.dynamics", "ctrl.rig.plant")
     assert not _allowed("ident.fit.driver", "ident.workflow.signal")

@@ -51,6 +51,8 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ident.fit.solvers import METHODS
+
 __all__ = ["PipelineConfig", "ConfigError", "load_config", "config_to_dict", "preflight"]
 
 
@@ -117,7 +119,6 @@ _CHOICES = {
     ("generate", "friction"): ("smooth", "stribeck", "lugre"),
     ("identify", "derivatives"): ("butter", "kalman"),
 }
-_METHODS = ("ls", "wls", "lm", "adam")
 _FLOAT_LISTS: set[tuple[str, str]] = set()
 
 
@@ -177,8 +178,8 @@ def _validate(cfg: PipelineConfig, src: str) -> None:
     if not i.methods:
         bad("identify", "methods", "expected at least one method")
     for m in i.methods:
-        if m not in _METHODS:
-            bad("identify", "methods", f"unknown method {m!r}; expected some of {list(_METHODS)}")
+        if m not in METHODS:
+            bad("identify", "methods", f"unknown method {m!r}; expected some of {list(METHODS)}")
     if i.cutoff_hz != "auto" and not i.cutoff_hz > 0:
         bad("identify", "cutoff_hz", f"expected > 0 Hz, got {i.cutoff_hz}")
     if i.holdout_cycles < 1 or i.holdout_cycles >= g.cycles:

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ident.core.jsonfile import read_json
 from ident.core.version import software_info
 from ident.logs.runlog import RunLog, make_meta, write_log
-from ident.core.jsonfile import read_json
 from ident.logs.validate import (
     COLUMNS,
     DEFAULT_LIMITS,

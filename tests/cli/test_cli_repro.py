@@ -27,6 +27,7 @@ def report():
 TORQUE_PARTS = ["platform", "platform_plus_hip_friction", "lever", "slider", "screw", "total"]
 
 
+@pytest.mark.slow
 def test_json_has_the_documented_keys(report):
     assert sorted(report) == ["dynamics", "kinematics", "paper"]
     assert list(report["paper"]) == KEYS + ["torque_parts_max_Nmm"]
@@ -44,6 +45,7 @@ def test_json_has_the_documented_keys(report):
         assert all(len(v) == 3 for v in torque.values())
 
 
+@pytest.mark.slow
 def test_torque_parts_obey_the_identities(report):
     t = report["dynamics"]["torque_parts_max_Nmm"]
     for s in t["slider"]:
@@ -55,6 +57,7 @@ def test_torque_parts_obey_the_identities(report):
         # (MODEL.md: roughly 300-480 N mm against 743-850 N mm)
         assert 250.0 < ours < 0.7 * meas
 
+@pytest.mark.slow
 def test_displacements_within_two_percent_of_the_paper(report):
     ours = report["kinematics"]["max_slider_displacement_mm"]
     paper = report["paper"]["max_slider_displacement_mm"]
@@ -67,6 +70,7 @@ def test_displacements_within_two_percent_of_the_paper(report):
         assert abs((b1 - b2) - 409.0) < 1e-9  # the paper's two-decimal values, exactly
 
 
+@pytest.mark.slow
 def test_rates_are_plausible_not_tuned(report):
     # timing of the ISO curves is not public: only the order of magnitude is checked
     for key in KEYS[1:]:
@@ -74,6 +78,7 @@ def test_rates_are_plausible_not_tuned(report):
             assert 0.5 * b < a < 2.0 * b, (key, a, b)
 
 
+@pytest.mark.slow
 def test_text_output_lists_paper_and_reason(capsys):
     assert cli.main(["repro"]) == 0
     out = capsys.readouterr().out
@@ -84,6 +89,7 @@ def test_text_output_lists_paper_and_reason(capsys):
     assert "850.00" in out and "never quantifies" in out
 
 
+@pytest.mark.slow
 def test_plot_writes_png(tmp_path, capsys):
     assert cli.main(["repro", "--json", "--plot", str(tmp_path / "fig")]) == 0
     captured = capsys.readouterr()

@@ -62,6 +62,7 @@ def cli_run(clean_log, tmp_path_factory):
     return rc, out
 
 
+@pytest.mark.slow
 def test_cli_writes_run_dir(cli_run, capsys):
     rc, out = cli_run
     assert rc == 0
@@ -74,6 +75,7 @@ def test_cli_writes_run_dir(cli_run, capsys):
     assert "held-out" in report and "Truth comparison" in report
 
 
+@pytest.mark.slow
 def test_params_recover_truth_and_roundtrip(cli_run):
     _, out = cli_run
     params, rec = load_fit(out / "params.json")
@@ -88,6 +90,7 @@ def test_params_recover_truth_and_roundtrip(cli_run):
     assert max(held["held-out"]["nrms"]) < 2e-3
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fmt", ["json", "yaml"])
 def test_export_roundtrip(cli_run, fmt, tmp_path):
     _, out = cli_run
@@ -109,6 +112,7 @@ def _leaves(p):
     return jax.tree_util.tree_leaves(p)
 
 
+@pytest.mark.slow
 def test_export_feedforward_csv(cli_run, tmp_path):
     _, out = cli_run
     target = tmp_path / "ff.csv"
@@ -129,6 +133,7 @@ def _rates(t):
     return np.asarray(qd), np.asarray(qdd)
 
 
+@pytest.mark.slow
 def test_refuses_existing_run_dir(cli_run, clean_log, capsys):
     _, out = cli_run
     rc = main(["identify", str(clean_log), "--method", "ls", "--out", str(out),
@@ -137,6 +142,7 @@ def test_refuses_existing_run_dir(cli_run, clean_log, capsys):
     assert "already exists" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_refuses_foreign_dir_even_with_force(clean_log, tmp_path, capsys):
     (tmp_path / "precious.txt").write_text("x")
     rc = main(["identify", str(clean_log), "--method", "ls", "--out", str(tmp_path),

@@ -54,6 +54,7 @@ def _rms(res, v):
     return float(res.metrics[v].rms_norm_deg[PLATFORM])
 
 
+@pytest.mark.slow
 def test_window_and_progress(result):
     res, calls = result
     assert (res.t_start, res.t_end) == (0.2, 1.2)
@@ -63,6 +64,7 @@ def test_window_and_progress(result):
     assert calls[-1] == ("uncertainty", 1200, 1200)
 
 
+@pytest.mark.slow
 def test_table_structure_and_identities(result):
     res, _ = result
     rows = X.comparison_table(res)
@@ -81,6 +83,7 @@ def test_table_structure_and_identities(result):
             assert 0 <= r["saturation_s_1"] <= res.t_end - res.t_start
 
 
+@pytest.mark.slow
 def test_oracle_beats_plain_pd_and_headline_ratios(result):
     res, _ = result
     plain, ident_b, oracle = (_rms(res, v) for v in VARIANTS)
@@ -100,6 +103,7 @@ def test_oracle_beats_plain_pd_and_headline_ratios(result):
     assert len(missed) == sum(not m for m in h["met"].values())
 
 
+@pytest.mark.slow
 def test_draw_of_the_point_estimate_reproduces_variant_b(result):
     res, _ = result
     u = res.uncertainty
@@ -119,6 +123,7 @@ def test_draw_of_the_point_estimate_reproduces_variant_b(result):
     assert u.summary["mean"] == pytest.approx(x.mean(), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_second_comparison_compiles_nothing(setup, result):
     identified, plant, profile, design = setup
     n_compiled = CMP._variants_chunk._cache_size()
@@ -132,6 +137,7 @@ def test_second_comparison_compiles_nothing(setup, result):
                                result[0].metrics["plain-pd"].rms_deg, rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_write_comparison_and_refusal(result, tmp_path):
     res, _ = result
     out = tmp_path / "cmp"
@@ -159,6 +165,7 @@ def test_write_comparison_and_refusal(result, tmp_path):
         R.write_comparison(res, tmp_path / "missing" / "cmp")
 
 
+@pytest.mark.slow
 def test_draws_from_covariance_statistics(setup):
     identified = setup[0]
     theta = np.array([0.3, 0.25])
@@ -201,6 +208,7 @@ def _record(params, spec, dependent, lumping, cov):
         load_law=None, residuals={})
 
 
+@pytest.mark.slow
 def test_draws_from_fit_record(setup):
     import dataclasses
 
@@ -237,6 +245,7 @@ def test_draws_from_fit_record(setup):
     assert np.abs(err).max() < 5 * np.sqrt(2 / n)
 
 
+@pytest.mark.slow
 def test_bad_arguments(setup):
     identified, plant, profile, design = setup
     with pytest.raises(ValueError, match="variants"):
@@ -252,6 +261,7 @@ def test_bad_arguments(setup):
         X.run_comparison(identified, plant, profile, design=design, cov_draws=bad)
 
 
+@pytest.mark.slow
 def test_cli_refuses_existing_output_and_reads_plain_params(tmp_path, capsys, result):
     from ident.model.params_io import save_params
 

@@ -124,6 +124,7 @@ def test_alpha_beta_poles(fn, zeta):
     np.testing.assert_allclose(np.sort_complex(np.linalg.eigvals(F)), want, atol=1e-7)
 
 
+@pytest.mark.slow
 def test_alpha_beta_ramp_and_acceleration_lag(design):
     g = design.estimator
     f = E.alpha_beta(g)
@@ -152,6 +153,7 @@ def test_alpha_beta_ramp_and_acceleration_lag(design):
     np.testing.assert_allclose(gain, 1.0, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_alpha_beta_noise_gain_is_the_impulse_response_energy(design):
     g = design.estimator
     f = E.alpha_beta(g)
@@ -170,6 +172,7 @@ def test_alpha_beta_bad_arguments():
         E.alpha_beta_gains(100.0, 0.0, DT)
 
 
+@pytest.mark.slow
 def test_encoder_pose(params, profile):
     q_true, qd, _ = profile.angles(jnp.asarray(0.3))
     th = jax.jit(C.reference_screw)(params, Reference(q_true, qd, qd, jnp.asarray(0.0)))[0]
@@ -196,6 +199,7 @@ def _ref_meas(params, profile, t=0.4, load=1500.0):
     return ref, meas
 
 
+@pytest.mark.slow
 def test_joint_pd_first_sample(params, design, profile):
     ref, meas = _ref_meas(params, profile)
     delta = jnp.asarray([1e-3, -2e-3, 5e-4])
@@ -207,6 +211,7 @@ def test_joint_pd_first_sample(params, design, profile):
     np.testing.assert_allclose(tau, design.kp * delta, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_workspace_pd_virtual_power(params, design, profile):
     ref, meas = _ref_meas(params, profile)
     dq = jnp.asarray([2e-3, -1e-3, 1.5e-3])
@@ -227,6 +232,7 @@ def test_workspace_pd_virtual_power(params, design, profile):
         C.workspace_pd(params, g, design.estimator, platform=2)
 
 
+@pytest.mark.slow
 def test_feedforward_and_preview(friction_params, profile):
     ref, meas = _ref_meas(friction_params, profile, load=2000.0)
     meas = meas._replace(load=jnp.asarray(2100.0))  # the load cell, not the reference load
@@ -245,6 +251,7 @@ def test_feedforward_and_preview(friction_params, profile):
     np.testing.assert_allclose(r.qdd, qdd_h, atol=0.4 * w4 * h**2 / 2 * 1.01)
 
 
+@pytest.mark.slow
 def test_computed_torque_on_the_reference(params, design, profile):
     ref, meas = _ref_meas(params, profile)
     c = C.computed_torque(params, design.accel_gains(), design.estimator)
@@ -256,6 +263,7 @@ def test_computed_torque_on_the_reference(params, design, profile):
                                rtol=1e-9, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_summed_and_rigid_body(friction_params, design, profile):
     ref, meas = _ref_meas(friction_params, profile)
     meas = meas._replace(theta=meas.theta - 1e-3)
@@ -274,6 +282,7 @@ def test_summed_and_rigid_body(friction_params, design, profile):
         C.summed()
 
 
+@pytest.mark.slow
 def test_update_jits_once_and_is_differentiable(params, design, profile):
     ref, meas = _ref_meas(params, profile)
     traces = []
@@ -319,6 +328,7 @@ def _quasi_static_error(res, p, design, workspace):
     return np.linalg.solve(jth, e1[..., None])[..., 0]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["plain", "workspace"])
 def test_pd_tracks_slow_sinusoid_as_predicted(kind, ideal_runs, rigid, design):
     res = ideal_runs[kind]
@@ -334,6 +344,7 @@ def test_pd_tracks_slow_sinusoid_as_predicted(kind, ideal_runs, rigid, design):
     assert np.rad2deg(scale) < 0.2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["augmented_rigid", "computed_torque"])
 def test_model_based_controllers_track_to_near_zero(kind, ideal_runs):
     e = _err(ideal_runs[kind])
@@ -354,6 +365,7 @@ def friction_runs(friction_params, bank, profile, ideal_runs):
     return out
 
 
+@pytest.mark.slow
 def test_oracle_feedforward_on_friction_plant(friction_runs):
     assert friction_runs["reused_compiled"]  # same bank, new plant: nothing compiled
     rms = {k: float(np.sqrt(np.mean(_err(v) ** 2))) for k, v in friction_runs.items()
@@ -369,6 +381,7 @@ def test_oracle_feedforward_on_friction_plant(friction_runs):
     assert rms["augmented_oracle"] < 1e-2 * rms["augmented_rigid"]
 
 
+@pytest.mark.slow
 def test_encoder_quantisation_noise_on_the_torque(rigid, bank, design, profile, ideal_runs):
     # the controller only sees quantised encoders: its torque noise is the quantisation
     # noise (step / sqrt(12), white) through K_p + K_d H_v(z) (H2 norm, ctrl.estimators)

@@ -104,6 +104,7 @@ def test_coupled_continuous_poles(design):
     np.testing.assert_allclose(np.sort(np.abs(design.mimo_poles))[::2], expect, rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_reflected_inertia(params):
     # (a) independent implementation (ctrl.collect: J^-T M J^-1 from the mass matrix)
     q = jnp.asarray([[0.0, 0.0, 0.0], [0.3, -0.05, 0.1]])

@@ -83,6 +83,7 @@ def test_torque_metrics():
     np.testing.assert_allclose(m.saturation_s[2], m.saturation_fraction[2] * N * DT, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_jit_vmap_and_sim_adapter():
     ref_q, ref_qd, att, tau = _run()
     f = jax.jit(tracking_metrics)

@@ -70,6 +70,7 @@ def _hoisting_off():
     return small_loop_threshold() in (None, 0) or f"{SMALL_LOOP_OPTION}=0" in flags
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(_hoisting_off(), reason="the environment turns the hoisting off")
 def test_the_plant_sub_step_loop_is_compiled_as_one_function():
     """ident was imported before any computation (conftest), so the option is in effect and

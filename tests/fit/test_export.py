@@ -70,6 +70,7 @@ def _same_params(a, b):
         assert np.array_equal(x.view(np.int64), y.view(np.int64)), name  # bit-exact
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fmt", ["json", "yaml"])
 def test_round_trip_is_exact(fit, data, tmp_path, fmt):
     path = export_fit(fit, tmp_path / f"fit.{fmt}", format=fmt)
@@ -93,6 +94,7 @@ def test_round_trip_is_exact(fit, data, tmp_path, fmt):
                           np.asarray(predict_torque(fit.params, *st)))
 
 
+@pytest.mark.slow
 def test_load_law_is_recorded_as_identifiable_combinations(fit):
     d = fit_to_dict(fit)
     law = d["load_law"]
@@ -105,6 +107,7 @@ def test_load_law_is_recorded_as_identifiable_combinations(fit):
     assert "ASSUMED" in d["params"]["fields"]["platform_mass"]["doc"]
 
 
+@pytest.mark.slow
 def test_refuses_to_overwrite(fit, tmp_path):
     path = export_fit(fit, tmp_path / "fit.json")
     before = path.read_bytes()
@@ -117,6 +120,7 @@ def test_refuses_to_overwrite(fit, tmp_path):
         export_fit(fit, tmp_path / "fit.toml", format="toml")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("code", [IdentCode.DIVERGED, IdentCode.FAILED, IdentCode.NONPHYSICAL])
 def test_refuses_failed_fits(fit, tmp_path, code):
     bad = dataclasses.replace(fit, code=code, message="test")
@@ -203,6 +207,7 @@ TAMPERS = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("tamper, match", TAMPERS, ids=[t.__name__[8:] for t, _ in TAMPERS])
 def test_tampered_export_is_rejected(fit, tmp_path, tamper, match):
     d = copy.deepcopy(fit_to_dict(fit))
@@ -214,6 +219,7 @@ def test_tampered_export_is_rejected(fit, tmp_path, tamper, match):
     assert str(path) in str(err.value)  # the file is named
 
 
+@pytest.mark.slow
 def test_tampered_yaml_is_rejected(fit, tmp_path):
     d = fit_to_dict(fit)
     _first(d, "c_F")["unit"] = "mm"
@@ -228,6 +234,7 @@ def test_tampered_yaml_is_rejected(fit, tmp_path):
         load_fit(tmp_path / "missing.json")
 
 
+@pytest.mark.slow
 def test_feedforward_table(fit, tmp_path):
     prof = ident.iso14242_walking()
     path = feedforward_table(fit.params, prof, 50, tmp_path / "ff.csv")
@@ -254,6 +261,7 @@ def test_feedforward_table(fit, tmp_path):
         feedforward_table(fit.params, prof, 1, tmp_path / "x.csv")
 
 
+@pytest.mark.slow
 def test_feedforward_from_a_loaded_export_is_identical(fit, tmp_path):
     params, _ = load_fit(export_fit(fit, tmp_path / "fit.json"))
     prof = ident.iso14242_walking()
@@ -262,6 +270,7 @@ def test_feedforward_from_a_loaded_export_is_identical(fit, tmp_path):
     assert a.read_bytes() == b.read_bytes()
 
 
+@pytest.mark.slow
 def test_content_hash_sees_one_ulp(data):
     h = content_hash(data)
     assert h == content_hash(IdentData(*(np.array(a) for a in data)))

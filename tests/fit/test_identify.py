@@ -89,6 +89,7 @@ def clean():
     return make_data(truth(), cycles=2)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["ls", "wls", "lm"])
 def test_round_trip_without_noise(clean, method):
     """Structure = plant, no noise: the base parameters come back to 1e-6 relative."""
@@ -106,6 +107,7 @@ def test_round_trip_without_noise(clean, method):
     assert np.array_equal(np.asarray(fit.params.slider_viscous), np.zeros(3))
 
 
+@pytest.mark.slow
 def test_nonlinear_width_and_stribeck_by_lm():
     """LM fits the smooth-sign width and the Stribeck velocity from noise-free data."""
     p = truth(False).replace(screw_width=1.2, screw_stribeck=[0.05, 0.04, 0.03],
@@ -122,6 +124,7 @@ def test_nonlinear_width_and_stribeck_by_lm():
         identify(data, LeastSquares(), spec=spec, nominal=NOMINAL)
 
 
+@pytest.mark.slow
 def test_constant_load_is_reported_not_papered_over():
     """Constant F_e: c_0 cannot be separated from c_F; identify says so and keeps c_0."""
     f = 1500.0
@@ -156,6 +159,7 @@ def fits(noisy):
             ("ls", "wls", "lm", "adam")}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["ls", "wls", "lm", "adam"])
 def test_noisy_estimates_within_their_intervals(fits, method):
     fit = fits[method]
@@ -166,6 +170,7 @@ def test_noisy_estimates_within_their_intervals(fits, method):
     assert np.all(fit.ci95[:, 0] < fit.theta) and np.all(fit.theta < fit.ci95[:, 1])
 
 
+@pytest.mark.slow
 def test_wls_noise_estimates_and_held_out_residuals(fits):
     fit = fits["wls"]
     # sigma_hat has relative sd 1/sqrt(2N) = 1.6 % at N = 2000: 5 % is 3 sd
@@ -177,6 +182,7 @@ def test_wls_noise_estimates_and_held_out_residuals(fits):
     assert rs.nrms_total < 0.08  # noise 15-30 mN m against ~0.4 N m torques
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("method", ["lm", "adam"])
 def test_iterative_methods_land_on_the_wls_solution(fits, method):
     """Same weights, same sum of squares: the minimiser is the WLS estimate."""
@@ -190,6 +196,7 @@ def test_iterative_methods_land_on_the_wls_solution(fits, method):
     np.testing.assert_allclose(fit.std, ref.std, rtol=0.02)  # same Gauss-Newton matrix
 
 
+@pytest.mark.slow
 def test_monte_carlo_spread_and_coverage(noisy):
     """200 seeded noise draws: empirical spread = predicted std, 95 % intervals cover ~95 %.
 
@@ -218,6 +225,7 @@ def test_monte_carlo_spread_and_coverage(noisy):
     assert np.abs((est - theta_true).mean(axis=0) / est.std(axis=0)).max() < 0.35  # unbiased
 
 
+@pytest.mark.slow
 def test_prior_tightens_weak_parameters_only(noisy, fits):
     fit = identify(noisy, WeightedLeastSquares(), spec=SPEC13, nominal=NOMINAL,
                    prior=Prior(rel_std=0.3))
@@ -233,6 +241,7 @@ def test_prior_tightens_weak_parameters_only(noisy, fits):
 # --------------------------------------------------------------------------- failures
 
 
+@pytest.mark.slow
 def test_diverging_adam_returns_a_code_not_nan(noisy, tmp_path):
     fit = identify(noisy, Adam(learning_rate=1e6), spec=SPEC13, nominal=NOMINAL)
     assert fit.code == IdentCode.DIVERGED
@@ -246,6 +255,7 @@ def test_diverging_adam_returns_a_code_not_nan(noisy, tmp_path):
     assert not path.exists() and os.listdir(tmp_path) == []
 
 
+@pytest.mark.slow
 def test_adam_iteration_limit(noisy):
     fit = identify(noisy, Adam(max_steps=50), spec=SPEC13, nominal=NOMINAL)
     assert fit.code == IdentCode.MAX_STEPS and fit.iterations == 50
@@ -253,6 +263,7 @@ def test_adam_iteration_limit(noisy):
     assert fit.loss_history[-1] < fit.loss_history[0]  # it was descending when stopped
 
 
+@pytest.mark.slow
 def test_residual_paths_agree(noisy, fits):
     """'regressor', 'direct' and 'compressed' residuals: same values / same sum of squares."""
     fit = fits["wls"]
@@ -276,6 +287,7 @@ def test_residual_paths_agree(noisy, fits):
     assert ss[2] == pytest.approx(ss[0], rel=1e-10)  # orthogonal compression keeps |r|^2
 
 
+@pytest.mark.slow
 def test_bad_inputs_are_named(noisy):
     with pytest.raises(TypeError, match="solver_from_name"):
         identify(noisy, "svd")
@@ -289,6 +301,7 @@ def test_bad_inputs_are_named(noisy):
         LevenbergMarquardt(path="symbolic")
 
 
+@pytest.mark.slow
 def test_second_call_compiles_nothing(noisy, fits):
     """A second identification of same-shaped data reuses every compiled function."""
     sizes = (regressor._cache_size(), screw_r_factors._cache_size(),
@@ -300,6 +313,7 @@ def test_second_call_compiles_nothing(noisy, fits):
             fnl._lm_jit._cache_size()) == sizes
 
 
+@pytest.mark.slow
 def test_summary_table_lists_every_quantity(fits):
     text = fits["wls"].summary_table()
     for name in fits["wls"].names:

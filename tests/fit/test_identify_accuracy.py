@@ -30,6 +30,7 @@ def study():
     return prob, beta, std, crb, summarise(prob, beta, std, crb)
 
 
+@pytest.mark.slow
 def test_vmapped_ls_is_identify_ls(study):
     prob, beta, std, crb, _ = study
     tau = np.asarray(noisy_torque(prob, SIGMA, np.arange(2)))
@@ -41,6 +42,7 @@ def test_vmapped_ls_is_identify_ls(study):
         np.testing.assert_allclose(fit.std, std[s], rtol=1e-6)
 
 
+@pytest.mark.slow
 def test_spread_matches_cramer_rao(study):
     *_, rows = study
     ratio = np.array([r["spread_over_crb"] for r in rows])
@@ -49,6 +51,7 @@ def test_spread_matches_cramer_rao(study):
     assert np.all((ratio > 0.85) & (ratio < 1.15)), ratio
 
 
+@pytest.mark.slow
 def test_unbiased(study):
     *_, rows = study
     z = np.array([r["bias_over_crb"] for r in rows]) * np.sqrt(SEEDS)
@@ -56,6 +59,7 @@ def test_unbiased(study):
     assert np.all(np.abs(z) < 4.5), z
 
 
+@pytest.mark.slow
 def test_coverage_95(study):
     *_, rows = study
     cov = np.array([r["coverage95"] for r in rows])
@@ -65,6 +69,7 @@ def test_coverage_95(study):
     assert 0.93 < cov.mean() < 0.97
 
 
+@pytest.mark.slow
 def test_predicted_std_matches_crb(study):
     _, _, std, crb, _ = study
     # s^2 = RSS / (3N - r) with 3N ~ 2400 has relative std sqrt(2 / 2400) = 3 % per seed;

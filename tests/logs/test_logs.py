@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 import ident.logs.runlog as logs
-from ident.logs.tdms import import_tdms
 from ident.logs.runlog import COLUMNS, LogFormatError, RunLog, make_meta, read_log, write_log
+from ident.logs.tdms import import_tdms
 
 FS = 1000.0
 P = 0.01  # [m] screw lead, theta = 2 pi L / p

@@ -2,7 +2,8 @@
 
 Lagrange's equations from the energy of every body, each body's pose written directly as a
 function of the gait angles q from the geometry of ``MODEL.md`` (it does not call
-:mod:`ident.model.leg_kinematics` or :mod:`ident.model.dynamics`): velocities come from ``jax.jvp`` of the
+:mod:`ident.model.leg_kinematics` or :mod:`ident.model.dynamics`): velocities come from
+``jax.jvp`` of the
 poses, and the generalised forces Q = d/dt dT/dqd - dT/dq + dV/dq from autodiff. The
 motor torques follow from Q = J_theta^T tau with J_theta = d theta / dq,
 theta_i = 2 pi L_1i / p.

@@ -130,6 +130,7 @@ def _rel(a, b, axis=None):
 # --- independent second formulation -------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_inverse_dynamics_matches_lagrange_equations(no_friction, states, lagrange):
     q, qd, qdd, _ = states
     tau = inverse_dynamics(no_friction, q, qd, qdd, jnp.zeros(N)).tau
@@ -140,6 +141,7 @@ def test_inverse_dynamics_matches_lagrange_equations(no_friction, states, lagran
     assert _rel(tau, lagrange[0], axis=-1).max() < 1e-11
 
 
+@pytest.mark.slow
 def test_mass_matrix_is_the_hessian_of_the_kinetic_energy(params, states, lagrange):
     # T is exactly quadratic in qd: its Hessian is M; ~5e-16 seen (same margin as above).
     # (The masses do not depend on friction, so no_friction's Hessian is params'.)
@@ -147,6 +149,7 @@ def test_mass_matrix_is_the_hessian_of_the_kinetic_energy(params, states, lagran
     assert _rel(M, lagrange[1], axis=(-2, -1)).max() < 1e-12
 
 
+@pytest.mark.slow
 def test_mass_matrix_symmetric_positive_definite(params, cycle, states):
     M = np.concatenate([np.asarray(_mass(params, cycle[1])), np.asarray(_mass(params, states[0]))])
     scale = np.abs(M).max(axis=(-2, -1))
@@ -159,6 +162,7 @@ def test_mass_matrix_symmetric_positive_definite(params, cycle, states):
     assert ev[:, 0].min() > 0.1
 
 
+@pytest.mark.slow
 def test_forward_dynamics_inverts_inverse_dynamics(no_friction, with_friction, states):
     q, qd, qdd, load = states
     for p in (no_friction, with_friction):
@@ -173,6 +177,7 @@ def test_forward_dynamics_inverts_inverse_dynamics(no_friction, with_friction, s
 
 
 
+@pytest.mark.slow
 def test_power_balance_over_an_iso_cycle(with_friction, cycle):
     p = with_friction
     _, q, qd, qdd, load = cycle
@@ -196,6 +201,7 @@ def test_power_balance_over_an_iso_cycle(with_friction, cycle):
 # --- identities ----------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_screw_part_is_reflected_screw_inertia(params, cycle):
     _, q, qd, qdd, load = cycle
     res = inverse_dynamics(params, q, qd, qdd, load)
@@ -218,6 +224,7 @@ def test_slider_gravity_floor_at_rest(params, states):
     np.testing.assert_allclose(res.slider, floor, rtol=4 * EPS)  # p/(2 pi) 2 m_L (0 + g)
 
 
+@pytest.mark.slow
 def test_parts_sum_to_totals(with_friction, states):
     res = inverse_dynamics(with_friction, *states)
     scale = float(jnp.abs(res.tau).max())
@@ -246,6 +253,7 @@ def _only(params, **fields):
     return params.replace(**{**zero, **fields})
 
 
+@pytest.mark.slow
 def test_screw_friction_alone_is_the_one_dof_law(params, states):
     q, qd, qdd, load = states
     thd = _energy(params, q, qd, qdd, load)[1]  # theta-dot from the Lagrange module's poses
@@ -265,6 +273,7 @@ def test_screw_friction_alone_is_the_one_dof_law(params, states):
 # --- gradients -----------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_gradients_wrt_every_physical_parameter_match_finite_differences(with_friction, cycle):
     # one moving sample of the cycle (reverse mode through a single state compiles in half
     # the time of a batch; the batched and vmapped paths are checked against it above)
@@ -384,6 +393,7 @@ def test_sincos_matches_libm_and_differentiates_exactly():
     np.testing.assert_allclose(ds, c, rtol=0, atol=EPS)
 
 
+@pytest.mark.slow
 def test_fuse_outputs_is_an_exact_identity_in_every_transform():
     x = jnp.linspace(-2.0, 2.0, 7)
     a, b = jax.jit(fuse_outputs)(x, 1.5)

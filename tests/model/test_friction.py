@@ -67,6 +67,7 @@ def test_stribeck_closed_form_and_limits():
     np.testing.assert_allclose(fr.stribeck(100.0, fc, fs, vs, b, w), fc + 100 * b, rtol=1e-15)
 
 
+@pytest.mark.slow
 def test_smooth_unit_norm_below_one_and_tends_to_one():
     key = jax.random.PRNGKey(3)
     dirs = jax.random.normal(key, (50, 3))

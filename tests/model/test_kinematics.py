@@ -39,6 +39,7 @@ def rates(params, iso, traj):
     return jax.jit(lambda t: jax.jvp(pose, (t,), (jnp.ones_like(t),))[1])(t)
 
 
+@pytest.mark.slow
 def test_jacobian_equals_autodiff_of_slider_positions(params, iso, traj):
     t, k = traj
     q = iso.angles(t)[0]
@@ -49,6 +50,7 @@ def test_jacobian_equals_autodiff_of_slider_positions(params, iso, traj):
     np.testing.assert_allclose(jac[:, 1], jac[:, 0], rtol=0, atol=1e-15)
 
 
+@pytest.mark.slow
 def test_slider_velocity_and_acceleration_are_time_derivatives(traj, rates):
     _, k = traj
     dk, _ = rates
@@ -57,6 +59,7 @@ def test_slider_velocity_and_acceleration_are_time_derivatives(traj, rates):
     np.testing.assert_allclose(dk.Ld, k.Ldd, atol=1e-11)
 
 
+@pytest.mark.slow
 def test_platform_rates_are_time_derivatives(traj, rates):
     _, k = traj
     dk, _ = rates
@@ -88,6 +91,7 @@ def test_platform_heights_differ_by_h1_minus_h2_everywhere(params, traj, key):
     np.testing.assert_allclose(L[:, 0] - L[:, 1], h[0] - h[1], rtol=0, atol=1e-15)
 
 
+@pytest.mark.slow
 def test_home_pose_without_offset_is_singular(params):
     assert ident.check_workspace(params, jnp.zeros(3)).ok  # the paper's 30 deg offset is fine
     p0 = ident.default_params(ident.Conventions(home_offset_deg=0.0))
@@ -105,6 +109,7 @@ _pose = st.tuples(
 ).map(lambda a: np.asarray(a) * DEG)
 
 
+@pytest.mark.slow
 @settings(max_examples=25, deadline=None)
 @given(q=_pose)
 def test_forward_kinematics_inverts_inverse_kinematics(params, q):
@@ -112,24 +117,26 @@ def test_forward_kinematics_inverts_inverse_kinematics(params, q):
     assert rep.ok, rep.message  # the box is chosen inside the workspace: it must stay so
     k = ident.inverse_kinematics(params, q)
     fk = ident.forward_kinematics(params, k.L[0])
-    assert int(fk.code) == ident.FK_CONVERGED, ident.FK_MESSAGES[int(fk.code)]
+    assert int(fk.code) == ident.FKCode.CONVERGED, ident.FKCode.describe(fk.code)
     assert float(fk.residual) < 1e-12  # the FK tolerance on L [m]
     # error in q <= |(dL/dq)^-1| * residual tolerance; the final Newton step makes it smaller
     bound = np.linalg.norm(np.linalg.inv(np.asarray(k.J @ k.G)), 2) * 1e-12
     assert np.abs(np.asarray(fk.q) - q).max() <= bound
 
 
+@pytest.mark.slow
 def test_forward_kinematics_reports_failures(params, traj):
     _, k = traj
     L1 = k.L[:5, 0]
     far = ident.forward_kinematics(params, L1, q0=jnp.full(3, 2.5))
-    assert (np.asarray(far.code) == ident.FK_OUTSIDE).all()
+    assert (np.asarray(far.code) == ident.FKCode.OUTSIDE).all()
     short = ident.forward_kinematics(params, L1, max_iter=1)
-    assert (np.asarray(short.code) == ident.FK_MAX_ITER).all()
+    assert (np.asarray(short.code) == ident.FKCode.MAX_ITER).all()
     ok = ident.forward_kinematics(params, L1)
-    assert (np.asarray(ok.code) == ident.FK_CONVERGED).all()
+    assert (np.asarray(ok.code) == ident.FKCode.CONVERGED).all()
 
 
+@pytest.mark.slow
 def test_pose_outside_workspace_raises_naming_sample_and_leg(params):
     q = np.zeros((4, 3))
     q[2] = np.asarray([20.0, -10.0, 74.0]) * DEG  # leg 3 is too far from its screw
@@ -171,6 +178,7 @@ class _CompileCounter:
         jax.monitoring.unregister_event_duration_listener(self._on_event)
 
 
+@pytest.mark.slow
 def test_second_call_with_same_shapes_does_not_recompile(params, iso, traj):
     t, k = traj
     q, qd, qdd = iso.angles(t)  # the shapes of the module's trajectory: (64, 3)

@@ -22,6 +22,7 @@ def _load(tmp_path, d, name="p.json"):
     return path, lambda: ident.load_params(path)
 
 
+@pytest.mark.slow
 def test_exact_round_trip(tmp_path, params):
     p = params.replace(slider_coulomb=[1.0 / 3.0, 2.5e-7, np.pi], screw_viscous=[0.1, 0.2, 0.3],
                        conv=ident.Conventions(home_offset_deg=31.5))

@@ -47,6 +47,7 @@ def test_iso_profile_reproduces_csv(iso, iso_table):
     np.testing.assert_array_equal(np.asarray(jax.jit(iso.load)(t)), iso_table[:, 4])
 
 
+@pytest.mark.slow
 def test_rates_are_time_derivatives(iso):
     t = iso.sample(200)
 

@@ -58,6 +58,7 @@ def full_regressor(plant, states):
     return regressor(plant, full_spec(), *states)
 
 
+@pytest.mark.slow
 def test_regressor_reproduces_the_dynamics(plant, states, full_regressor):
     """tau0 + Y theta = torque(params(theta)) for the plant and for random coordinates."""
     spec = full_spec()
@@ -75,6 +76,7 @@ def test_regressor_reproduces_the_dynamics(plant, states, full_regressor):
     assert float(jnp.max(jnp.abs(pred_r - tau_r))) < 1e-12 * float(jnp.max(jnp.abs(tau_r)))
 
 
+@pytest.mark.slow
 def test_regressor_columns_match_central_differences(plant, states, full_regressor):
     """A central difference of a linear map is exact: each column to rounding level."""
     spec = full_spec()
@@ -91,6 +93,7 @@ def test_regressor_columns_match_central_differences(plant, states, full_regress
         assert err <= 1e-10 * max(float(jnp.max(jnp.abs(Y[:, :, k]))), 1e-300), (k, err)
 
 
+@pytest.mark.slow
 def test_regressor_does_not_depend_on_the_linear_values(plant, states, full_regressor):
     """Linearity: Y at the plant equals Y at the paper's (zero-friction) parameters."""
     Y0, _ = regressor(plant.replace(screw_coulomb=[0.0, 0.0, 0.0], slider_mass=1.0,
@@ -140,6 +143,7 @@ def default_report(plant, states):
     return identifiability(Y, default_spec(), ident.default_params(), states[3])
 
 
+@pytest.mark.slow
 def test_default_base_parameters(default_report):
     """MODEL.md: 14 base parameters; the lever's spin, I_yy and mass are not separable."""
     rep = default_report
@@ -157,6 +161,7 @@ def test_default_base_parameters(default_report):
     assert "lever_dI: has no effect on the torque" in text
 
 
+@pytest.mark.slow
 def test_lumping_coefficients_closed_form(default_report):
     """Half the lever mass rides on the slider, half on the platform joint.
 
@@ -198,6 +203,7 @@ def test_slider_viscous_is_the_screw_viscous_law(plant, states, full_regressor):
     assert any("slider_coulomb" in w for w in rep.weak)
 
 
+@pytest.mark.slow
 def test_constant_load_makes_c0_inseparable(plant, states):
     """Constant F_e: c_F F_e + c_0 is one number; c_0 lumps into c_F with coefficient 1/F."""
     f = 1234.5

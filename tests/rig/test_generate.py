@@ -32,6 +32,7 @@ def run_a(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_same_seed_same_bytes(run_a, tmp_path):
     out = tmp_path / "b"
     assert _gen(out) == 0
@@ -39,6 +40,7 @@ def test_same_seed_same_bytes(run_a, tmp_path):
         assert (out / name).read_bytes() == (run_a / name).read_bytes(), name
 
 
+@pytest.mark.slow
 def test_different_seed_different_noise(run_a, tmp_path):
     out = tmp_path / "c"
     assert _gen(out, seed=1) == 0
@@ -50,6 +52,7 @@ def test_different_seed_different_noise(run_a, tmp_path):
         assert not np.array_equal(getattr(a, field), getattr(b, field)), field
 
 
+@pytest.mark.slow
 def test_log_contents(run_a):
     log = read_log(run_a / "log.csv")
     assert log.n_samples == 1000 and log.cycles() == 1
@@ -64,6 +67,7 @@ def test_log_contents(run_a):
     assert sorted(p.name for p in run_a.parent.iterdir()) == ["a"]
 
 
+@pytest.mark.slow
 def test_refuses_existing_without_force(run_a, tmp_path, capsys):
     before = (run_a / "log.csv").read_bytes()
     assert _gen(run_a, seed=5) == 2
@@ -78,6 +82,7 @@ def test_refuses_existing_without_force(run_a, tmp_path, capsys):
     assert (other / "notes.txt").read_text() == "keep me"
 
 
+@pytest.mark.slow
 def test_force_replaces_a_run(tmp_path):
     out = tmp_path / "r"
     assert _gen(out, seed=2) == 0
@@ -139,6 +144,7 @@ def test_sensor_options_reach_the_log(tmp_path):
         assert opt in cmd, opt
 
 
+@pytest.mark.slow
 def test_shipped_dataset_regenerates(tmp_path):
     shipped = dataset_dir() / SHIPPED
     cfg = json.loads((shipped / "config.json").read_text())
@@ -158,6 +164,7 @@ def test_shipped_dataset_regenerates(tmp_path):
     np.testing.assert_allclose(a.ref_q, b.ref_q, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_library_call_gives_the_cli_table(run_a, tmp_path):
     """``ctrl.generate_log`` on the options' objects gives the table ``hipsim generate`` wrote."""
     import ctrl
@@ -189,6 +196,7 @@ def test_generate_log_rejects_bad_counts():
         ctrl.generate_log(plant, ctrl.SensorConfig.ideal(), prof, 1, 0, skip_cycles=-1)
 
 
+@pytest.mark.slow
 def test_configs_read_back_from_the_sidecar(run_a):
     """PlantConfig/SensorConfig.from_dict invert what to_runlog writes into ``extra``."""
     from ctrl import PlantConfig, SensorConfig

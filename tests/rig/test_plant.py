@@ -68,6 +68,7 @@ def default_run_seed1(iso, collector):
 # ------------------------------------------------------------------- plant == model
 
 
+@pytest.mark.slow
 def test_ideal_logged_torque_is_inverse_dynamics_of_logged_state(ideal_run):
     cfg, r = ideal_run
     # with ideal sensors the measurements are the truth
@@ -82,6 +83,7 @@ def test_ideal_logged_torque_is_inverse_dynamics_of_logged_state(ideal_run):
     assert np.ptp(r.q[:, 0]) > 0.05 and r.load.min() > 250.0
 
 
+@pytest.mark.slow
 def test_ideal_run_tracks_reference_and_load_lag_is_exact(ideal_run):
     cfg, r = ideal_run
     # encoders without quantisation read theta = 2 pi L_1(q) / p of the true state
@@ -94,6 +96,7 @@ def test_ideal_run_tracks_reference_and_load_lag_is_exact(ideal_run):
     np.testing.assert_allclose(r.load[1:], pred, rtol=1e-13)  # one multiply-add, rounding only
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("law", ["smooth", "stribeck", "lugre"])
 def test_plant_accel_agrees_with_forward_dynamics(iso, law):
     """The plant's accelerations, in one run and vmapped, are ident.dynamics' forward
@@ -131,6 +134,7 @@ def test_plant_accel_agrees_with_forward_dynamics(iso, law):
     np.testing.assert_allclose(dq_dtau, a_inv, rtol=0, atol=1e-11 * np.abs(a_inv).max())
 
 
+@pytest.mark.slow
 def test_rk4_error_shrinks_at_fourth_order(iso):
     cfg = default_plant_config(friction_law="smooth", delay=0)
     f = jax.jit(lambda q, qd, tau, load, dt, n: plant_integrate(
@@ -161,6 +165,7 @@ def test_rk4_error_shrinks_at_fourth_order(iso):
 # ----------------------------------------------------------------- actuators, friction
 
 
+@pytest.mark.slow
 def test_delay_and_saturation(default_run):
     cfg, r = default_run
     # delay 1: the command of sample k is applied over period k + 1, clipped at the limit
@@ -169,6 +174,7 @@ def test_delay_and_saturation(default_run):
     np.testing.assert_array_equal(r.tau[0], np.zeros(3))
 
 
+@pytest.mark.slow
 def test_saturation_clips(ideal_run):
     cfg, r = ideal_run
     lim = float(cfg.torque_limit)
@@ -209,6 +215,7 @@ def test_lugre_bristle_update_is_the_exact_solution():
 # ------------------------------------------------------------------------- sensors
 
 
+@pytest.mark.slow
 def test_sensor_statistics(default_run):
     cfg, r = default_run
     s = SensorConfig.default()
@@ -233,6 +240,7 @@ def test_sensor_statistics(default_run):
     assert abs(d.std() / (np.sqrt(2) * float(s.ahrs_noise)) - 1) < 0.1
 
 
+@pytest.mark.slow
 def test_per_sample_draws_are_independent_unit_normals():
     """The 17 normals of a sample (16 for the sensors, 1 for the loading system) come from
     one vector draw: across 20000 samples each has unit variance (relative std error
@@ -256,6 +264,7 @@ def test_per_sample_draws_are_independent_unit_normals():
     np.testing.assert_array_equal(np.sort(flat), np.asarray(v))
 
 
+@pytest.mark.slow
 def test_different_seed_different_noise(default_run, default_run_seed1):
     _, a = default_run
     _, b = default_run_seed1
@@ -267,6 +276,7 @@ def test_different_seed_different_noise(default_run, default_run_seed1):
     assert not np.array_equal(a.meas.tau, b.meas.tau)
 
 
+@pytest.mark.slow
 def test_same_seed_same_run(iso, collector, default_run):
     _, a = default_run
     _, b = _default_run(iso, collector, 0)
@@ -277,6 +287,7 @@ def test_same_seed_same_run(iso, collector, default_run):
 # --------------------------------------------------------------------- calibration
 
 
+@pytest.mark.slow
 def test_calibrated_torque_maxima_within_10_percent_of_paper(default_run):
     _, r = default_run
     n1 = 1000  # the first cycle is the warm-up (start transient of the PD)

@@ -42,6 +42,7 @@ def iso():
     return ident.iso14242_walking()
 
 
+@pytest.mark.slow
 def test_calm_periods_get_the_coarse_count(iso):
     cfg = default_plant_config()
     assert (cfg.substeps, cfg.coarse_substeps) == (6, 1)
@@ -64,6 +65,7 @@ def test_calm_periods_get_the_coarse_count(iso):
     assert int(plant_substeps(fixed, q[10], qd[10])) == 6
 
 
+@pytest.mark.slow
 def test_adaptive_is_as_accurate_as_fixed(iso):
     """Closed loop over 0.6 s (eight screw reversals), ideal sensors, against 24 fixed sub-steps.
 

@@ -48,6 +48,7 @@ def clean():
     return make_data(truth(False), cycles=4)
 
 
+@pytest.mark.slow
 def test_gains_recovered_exactly_without_noise(clean):
     scaled = clean._replace(tau=clean.tau * (1 + G))
     g = estimate_torque_gains(scaled, SPEC13, NOMINAL)
@@ -61,6 +62,7 @@ def test_gains_recovered_exactly_without_noise(clean):
     np.testing.assert_array_equal(fixed.q, scaled.q)
 
 
+@pytest.mark.slow
 def test_gains_within_their_std_with_noise():
     d = make_data(truth(False), cycles=10, noise=SIGMA, seed=11)
     g = estimate_torque_gains(d._replace(tau=d.tau * (1 + G)), SPEC13, NOMINAL)
@@ -71,6 +73,7 @@ def test_gains_within_their_std_with_noise():
     np.testing.assert_allclose(g.cov.sum(axis=1), 0.0, atol=1e-18)
 
 
+@pytest.mark.slow
 def test_gains_fix_the_shared_parameters(clean):
     """Unequal gains bend the shared parameters; after the rescaling they come back."""
     scaled = clean._replace(tau=clean.tau * (1 + G))
@@ -85,6 +88,7 @@ def test_gains_fix_the_shared_parameters(clean):
     np.testing.assert_allclose(fixed.theta, base.theta, rtol=1e-8)
 
 
+@pytest.mark.slow
 def test_chunked_regressor_and_r_factor_match_the_one_shot_ones(clean):
     spec = default_spec()
     arrays = [np.asarray(a) for a in clean[:4]]
@@ -106,6 +110,7 @@ def test_chunked_regressor_and_r_factor_match_the_one_shot_ones(clean):
         screw_r_factors_chunked(Yc, y, sc, chunk=300)
 
 
+@pytest.mark.slow
 def test_fused_regressor_r_pass_equals_the_two_step_one(clean):
     """ident.fit.identifiability.regressor_r_chunked: same Y, tau0 and R^T R as the regressor
     followed by the R factors, with a padded last chunk (N not a multiple of the chunk)."""
@@ -133,6 +138,7 @@ def test_fused_regressor_r_pass_equals_the_two_step_one(clean):
         regressor_r_chunked(NOMINAL, spec, *arrays, sc, chunk=300)
 
 
+@pytest.mark.slow
 def test_identify_of_a_new_sample_count_compiles_nothing(clean):
     jitted = (regressor, _r_update, _r_update_valid, _torque_jit)
     for method in ("wls", "lm"):
@@ -145,6 +151,7 @@ def test_identify_of_a_new_sample_count_compiles_nothing(clean):
     assert [f._cache_size() for f in jitted] == sizes
 
 
+@pytest.mark.slow
 def test_moving_mask_guard_is_a_dilation_of_the_slow_samples(clean):
     slow = screw_speed_min(NOMINAL, clean) <= 10.0
     assert 0 < slow.sum() < slow.size
@@ -166,6 +173,7 @@ def shipped():
     return read_log(SHIPPED)
 
 
+@pytest.mark.slow
 def test_cross_validation_prefers_the_higher_cutoff_on_closed_loop_data(shipped):
     """On the simulated rig's closed-loop log the reversals put real acceleration content
     far above the gait's harmonics: 20 Hz misses it, 100 Hz does not (ident.cutoff)."""
@@ -180,6 +188,7 @@ def test_cross_validation_prefers_the_higher_cutoff_on_closed_loop_data(shipped)
     assert c.to_json_dict()["cutoff_hz"] == 100.0
 
 
+@pytest.mark.slow
 def test_cross_validation_input_errors(shipped):
     nom = ident.default_params()
     with pytest.raises(ValueError, match="outside"):
@@ -199,6 +208,7 @@ def test_regressor_chunked_rejects_empty():
     assert jax.config.jax_enable_x64
 
 
+@pytest.mark.slow
 def test_calibration_uncertainty_is_the_common_scale_direction(clean):
     """A common torque scale 1 + eps moves the estimate by eps J (linear least squares), and
     the added covariance is rel_std^2 J J^T along exactly that direction."""
@@ -218,6 +228,7 @@ def test_calibration_uncertainty_is_the_common_scale_direction(clean):
         add_calibration_uncertainty(fit, clean, -0.01, NOMINAL)
 
 
+@pytest.mark.slow
 def test_estimated_gain_uncertainty_is_propagated_through_each_motors_direction(clean):
     """With the estimated relative gains, cov grows by (D/s) cov_s (D/s)^T, column j of D the
     move of the estimate per relative scale of torque j (checked by scaling torque j alone),
