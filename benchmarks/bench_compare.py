@@ -123,7 +123,7 @@ def main(argv=None):
         e = np.asarray(res.ref.q - res.q)[200:]
         rms_b = float(np.rad2deg(np.sqrt(np.mean(np.sum(e**2, -1)))))
         ref_b = float(r2.metrics[IDENTIFIED].rms_norm_deg[PLATFORM])
-        # the same closed loop unbatched: only rounding differs (see tests/test_compare.py)
+        # the same closed loop unbatched: only rounding differs (see tests/control/test_compare.py)
         assert abs(rms_b / ref_b - 1) < 1e-6, (rms_b, ref_b)
         runs = n_var + args.samples
         print(f"baseline: one run of (b) unbatched {tb2:.2f} s (compile ~{tb1 - tb2:.1f} s); "

@@ -16,7 +16,7 @@ trim.
 
 Usage::
 
-    python -m experiments.study_derivatives --out runs/derivatives [--force]
+    python -m experiments.studies.derivatives --out runs/derivatives [--force]
 
 Writes ``derivatives.csv``, ``edges.csv`` and ``config.json`` into ``--out``.
 """
@@ -184,7 +184,7 @@ def summary(rows) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="python -m experiments.study_derivatives",
+    p = argparse.ArgumentParser(prog="python -m experiments.studies.derivatives",
                                 description=__doc__.split("\n")[0])
     p.add_argument("--out", required=True, type=Path, help="output directory")
     p.add_argument("--force", action="store_true", help="replace existing outputs")

@@ -36,7 +36,7 @@ followed by ``rts_smoother`` exactly (same equations, same order), vectorised ov
 the data-independent covariance recursion run only until the gains have converged; filterpy
 itself (:func:`kalman_derivatives_filterpy`) stays the reference (its Python loop takes about
 6 s per axis for 1e5 samples on an idle core; this one about 30x less, measured by
-``python -m experiments.study_derivatives --bench-samples 100000``).
+``python -m experiments.studies.derivatives --bench-samples 100000``).
 
 All functions here are host (NumPy/SciPy) tools, except the kinematics, which runs jitted.
 """
@@ -85,7 +85,7 @@ __all__ = [
 DEFAULT_CUTOFF_HZ = 20.0
 """[Hz] default smoothing cutoff: 5x the highest harmonic (4 Hz) of the 1 s ISO walking cycle,
 so the passband error there is (4/20)^8 = 3e-6 (Butterworth order 4, filtfilt). In
-``experiments/study_derivatives.py`` it is the best of 10/20/40 Hz for encoder quantisation
+``experiments/studies/derivatives.py`` it is the best of 10/20/40 Hz for encoder quantisation
 alone; with 10 counts or more of white noise 10 Hz does better, as long as the motion has
 no content above about 4 Hz."""
 

@@ -1,4 +1,4 @@
-"""Fast version of experiments/study_identification.py: LS efficiency and interval coverage.
+"""Fast version of experiments/studies/identification.py: LS efficiency and interval coverage.
 
 The model is exactly right (exact ISO motion, torque of known parameters) and only white
 torque noise varies per seed, so least squares is the minimum-variance unbiased estimator:

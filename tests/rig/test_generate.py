@@ -1,6 +1,6 @@
 """``hipsim generate``: determinism, refusal to overwrite, the files it writes, the shipped run.
 
-Every run here uses the default rig (one compiled program, shared with tests/test_plant.py)
+Every run here uses the default rig (one compiled program, shared with tests/rig/test_plant.py)
 and one warm-up + one logged cycle, so each costs about a second after the first.
 """
 
