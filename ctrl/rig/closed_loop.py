@@ -310,7 +310,7 @@ def to_runlog(sim: SimResult, profile: Profile, *, seed: int | None, plant_cfg: 
     meta = make_meta(
         profile.name, profile.period, source="synthetic", sample_rate_hz=control_rate_hz,
         seed=seed, true_params=params_to_json_dict(plant_cfg.params), notes=notes,
-        load_timing="period",  # the plant holds the load over each period (ctrl.plant)
+        load_timing="period",  # the plant holds the load over each period (ctrl.rig.plant)
         extra={"plant": plant_cfg.to_dict(), "sensors": sensor_cfg.to_dict(),
                "controller": controller_name, "warmup_cycles": int(skip_cycles),
                **(extra or {})})
