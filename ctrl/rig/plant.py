@@ -33,6 +33,7 @@ __all__ = [
     "plant_integrate",
     "plant_substeps",
     "plant_readout",
+    "model_params",
 ]
 
 FRICTION_LAWS = ("smooth", "stribeck", "lugre")
@@ -227,7 +228,7 @@ def _lugre_params(params: Params, cfg: PlantConfig) -> fr.LuGreParams:
         vs=params.screw_stribeck_velocity, b=params.screw_viscous)
 
 
-def _model_params(cfg: PlantConfig) -> Params:
+def model_params(cfg: PlantConfig) -> Params:
     """The Params whose ``ident.model.dynamics`` torque is the plant's, LuGre term aside."""
     p = cfg.params
     if cfg.friction_law == "smooth":
@@ -257,7 +258,7 @@ def plant_accel(cfg: PlantConfig, q, qd, z, tau, load):
         tau: (3,) [N m] applied motor torques.
         load: () [N] axial load.
     """
-    pm = _model_params(cfg)
+    pm = model_params(cfg)
     thd = jnp.zeros(3)
     if cfg.friction_law == "lugre":
         _, thd = screw_state(cfg.params, q, qd)

@@ -19,7 +19,6 @@ import numpy as np
 
 from experiments.cli.rundir import build_run_dir
 from experiments.cli.rundir import check_run_dir as _check_run_dir
-from ident.model.transmission import lead_per_radian
 from ident.workflow.identify_run import SCHEMA, IdentifyRun, truth_rows
 
 __all__ = [
@@ -64,15 +63,6 @@ def _true_torque_scales(meta, true) -> np.ndarray:
     return s / s.mean()
 
 
-def _plant_model_params(plant):
-    """Params whose ident.model.dynamics torque is the plant's ("smooth"/"stribeck" laws)."""
-    p = plant.params
-    if plant.friction_law == "smooth":
-        return p
-    w = float(plant.sign_width)
-    return p.replace(screw_width=w, slider_width=w * float(lead_per_radian(p)))
-
-
 def validation_log(meta: dict, true, profile_name: str, period: float, cycles: int,
                    seed: int):
     """A RunLog of ``cycles`` cycles (after one warm-up) of a log's rig on a profile.
@@ -89,25 +79,18 @@ def validation_log(meta: dict, true, profile_name: str, period: float, cycles: i
         :class:`~ident.logs.runlog.RunLog`.
 
     Raises:
-        ValueError: the run diverged.
+        ValueError: the run diverged or left the workspace (naming the profile).
     """
-    import jax
-
     import ident
-    from ctrl.rig.closed_loop import n_steps_of, simulate, to_runlog
-    from ctrl.rig.true_rig import default_collector
+    from ctrl.rig.generate import generate_log
 
     profile = ident.builtin_profile(profile_name, period=period)
     plant, sensors = _plant_of(meta, true)
-    ctl = default_collector(profile)
-    sim = simulate(plant, ctl, profile, cycles + 1, jax.random.PRNGKey(seed), sensors,
-                   chunk_steps=n_steps_of(profile, 1))
-    sim = jax.device_get(sim)
-    if not np.all(np.isfinite(np.asarray(sim.q))):
-        raise ValueError(f"validation run on profile {profile_name!r} diverged")
-    return to_runlog(sim, profile, seed=seed, plant_cfg=plant, sensor_cfg=sensors,
-                     controller_name=ctl.name, skip_cycles=1,
-                     notes="validation run of hipsim identify")
+    try:
+        return generate_log(plant, sensors, profile, cycles, seed, skip_cycles=1,
+                            notes="validation run of hipsim identify")
+    except ValueError as err:
+        raise ValueError(f"validation run on profile {profile_name!r}: {err}") from None
 
 
 def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
@@ -136,6 +119,7 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
         as ``identify_log``; ValueError: the validation run diverged.
     """
     import ident
+    from ctrl.rig.plant import model_params
     from ident.fit.driver import identify
     from ident.fit.solvers import LeastSquares
     from ident.logs.runlog import RunLog, read_log
@@ -186,7 +170,7 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
             else:
                 nom = ident.default_params() if nominal is None else nominal
                 data = run.data
-                tau_pm = np.asarray(predict_torque(_plant_model_params(plant), data.q,
+                tau_pm = np.asarray(predict_torque(model_params(plant), data.q,
                                                    data.qd, data.qdd, data.load))
                 structural = identify(data._replace(tau=tau_pm), LeastSquares(), spec=spec,
                                       nominal=nom).theta

@@ -117,17 +117,6 @@ class PrepConfig:
         """The reversal guard in samples at ``sample_rate`` [Hz]."""
         return int(round(self.reversal_guard_s * float(sample_rate)))
 
-    def to_json_dict(self) -> dict:
-        """Plain-JSON form (run configs)."""
-        return {"derivatives": self.derivatives, "cutoff_hz": self.cutoff_hz,
-                "cutoff_candidates_hz": list(self.cutoff_candidates),
-                "min_screw_speed_rad_s": float(self.min_screw_speed),
-                "reversal_guard_s": float(self.reversal_guard_s),
-                "torque_gains": self.torque_gains,
-                "torque_calibration_std": float(self.torque_calibration_std),
-                "holdout_cycles": int(self.holdout_cycles),
-                "reversal_speed_rad_s": float(self.reversal_speed)}
-
 
 class PreparedData(NamedTuple):
     """Outcome of :func:`prepare_data`.

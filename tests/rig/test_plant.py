@@ -103,7 +103,7 @@ def test_plant_accel_agrees_with_forward_dynamics(iso, law):
     dynamics of the plant's Params (LuGre force subtracted), and d qdd / d tau = A^-1.
     Tolerance 1e-11 relative to |qdd|max: two compilations of the same formulas differ by
     rounding times the condition number of A (~1e2 on the ISO cycle)."""
-    from ctrl.rig.plant import _model_params, plant_accel
+    from ctrl.rig.plant import model_params, plant_accel
     from ident.model.dynamics import forward_dynamics_core, torque_matrix
 
     cfg = default_plant_config(friction_law=law)
@@ -115,7 +115,7 @@ def test_plant_accel_agrees_with_forward_dynamics(iso, law):
     single = np.stack([np.asarray(one(q[i], qd[i], z[i], tau[i], load[i])) for i in range(40)])
     batched = np.asarray(jax.jit(jax.vmap(lambda *a: plant_accel(cfg, *a)[0]))(
         q, qd, z, tau, load))
-    pm = _model_params(cfg)
+    pm = model_params(cfg)
     tau_eff = tau
     if law == "lugre":
         _, thd = screw_state(cfg.params, q, qd)
