@@ -117,6 +117,7 @@ def test_bad_config_fails_with_a_clear_message(tmp_path, text, match):
         load_config(f)
 
 
+@pytest.mark.slow
 def test_profile_outside_the_workspace_fails_before_simulation(tmp_path, capsys):
     prof = tmp_path / "wild.csv"
     rows = ["phase,fe_deg,aa_deg,ier_deg,load_n"]

@@ -92,6 +92,7 @@ def test_force_replaces_a_run(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]
 
 
+@pytest.mark.slow
 def test_true_params_file_and_parquet(tmp_path):
     p = default_true_params().replace(slider_mass=3.3)
     f = save_params(p, tmp_path / "rig.json")
