@@ -1,7 +1,8 @@
 """hipsim.ctrl: the simulated rig, controllers, gain design, closed-loop simulation, comparison.
 
 Builds on ``ident``, never imported by it. Sub-packages, each importing only those before it:
-``rig``, ``control``, ``compare``.
+``rig``, ``control``, ``compare``; ``sysid`` (output-error identification through the
+closed loop) imports only ``rig``.
 """
 
 import ident  # noqa: F401  (hipsim's JAX settings before anything computes)
@@ -46,3 +47,8 @@ from ctrl.rig.true_rig import default_true_params as default_true_params
 from ctrl.rig.types import Controller as Controller
 from ctrl.rig.types import Measurement as Measurement
 from ctrl.rig.types import Reference as Reference
+from ctrl.sysid.output_error import OE_STRUCTURES as OE_STRUCTURES
+from ctrl.sysid.output_error import fit_output_error as fit_output_error
+from ctrl.sysid.reversal import ReversalRun as ReversalRun
+from ctrl.sysid.reversal import identify_reversals as identify_reversals
+from ctrl.sysid.reversal import simulate_validation as simulate_validation

@@ -23,6 +23,7 @@ ALLOWED = {
     "ctrl.rig": {"ident"},
     "ctrl.control": {"ident", "ctrl.rig"},
     "ctrl.compare": {"ident", "ctrl.rig", "ctrl.control"},
+    "ctrl.sysid": {"ident", "ctrl.rig"},
     "experiments.cli": {"ident", "ctrl"},
     "experiments.studies": {"ident", "ctrl", "experiments.cli"},
 }

@@ -20,8 +20,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from ctrl.compare.metrics import TrackingMetrics, metrics_from_sim, tracking_metrics
-from ctrl.compare.variants import DEFAULT_VARIANTS, PLATFORM, VARIANTS
+from ctrl.compare.variants import (
+    DEFAULT_VARIANTS,
+    PLATFORM,
+    VARIANTS,
+    build_variant,
+    check_variant_inputs,
+)
 from ctrl.control import controllers as C
+from ctrl.control.friction_observer import LuGreModel
 from ctrl.control.gains import GainDesign, design_gains
 from ctrl.rig.closed_loop import n_steps_of, sim_init, sim_run
 from ctrl.rig.parallel import batch_map
@@ -105,8 +112,11 @@ class _Static:
         return hash(self._key())
 
 
-def _bank(st: _Static, identified: Params, true_params: Params):
-    return C.controller_bank(*(VARIANTS[v](identified, true_params, st.design)
+def _bank(st: _Static, identified: Params, lugre: LuGreModel | None, plant: PlantConfig):
+    # lugre (the identified LuGre model) is None unless given; the plant is passed on to the
+    # builders that take it (the LuGre oracle), the others get its params exactly as before
+    return C.controller_bank(*(build_variant(v, identified, plant.params, st.design,
+                                             identified_lugre=lugre, true_plant=plant)
                                for v in st.variants))
 
 
@@ -115,16 +125,16 @@ def _rate(st: _Static) -> float:
 
 
 @functools.partial(jax.jit, static_argnames="st")
-def _variants_init(st, identified, plant, profile, key, sensors):
-    c = sim_init(plant, _bank(st, identified, plant.params), profile, key, sensors, _rate(st))
+def _variants_init(st, identified, lugre, plant, profile, key, sensors):
+    c = sim_init(plant, _bank(st, identified, lugre, plant), profile, key, sensors, _rate(st))
     lanes = len(st.variants)
     c = jax.tree.map(lambda x: jnp.broadcast_to(x, (lanes,) + jnp.shape(x)), c)
     return c._replace(ctrl=C.select(c.ctrl, jnp.arange(lanes)))
 
 
 @functools.partial(jax.jit, static_argnames=("st", "n_steps"))
-def _variants_chunk(st, identified, plant, profile, key, sensors, carry, k0, n_steps):
-    bank = _bank(st, identified, plant.params)
+def _variants_chunk(st, identified, lugre, plant, profile, key, sensors, carry, k0, n_steps):
+    bank = _bank(st, identified, lugre, plant)
     return batch_map(lambda c: sim_run(plant, bank, profile, key, sensors, c, k0, n_steps,
                                        _rate(st)), carry)
 
@@ -212,13 +222,15 @@ def run_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Pro
                    n_cycles: int = 3, seed: int = 0, design: GainDesign | None = None,
                    sensor_cfg: SensorConfig | None = None, cov_draws: Params | None = None, *,
                    variants: tuple = DEFAULT_VARIANTS, warmup_s: float = 0.2,
-                   progress: Callable[[str, int, int], None] | None = None
-                   ) -> ComparisonResult:
+                   progress: Callable[[str, int, int], None] | None = None,
+                   identified_lugre: LuGreModel | None = None) -> ComparisonResult:
     """Run every variant, then variant (b) over the parameter draws.
 
     Args:
         identified: the identified parameters (variant (b); geometry for every variant).
-        true_plant_cfg: the simulated rig; its ``params`` feed the oracle (c).
+        true_plant_cfg: the simulated rig; its ``params`` feed the oracle (c), and with
+            ``friction_law="lugre"`` its ``params`` and ``lugre_sigma0``/``lugre_sigma1``
+            the LuGre oracle ``"augmented-lugre-oracle"``.
         profile: the motion profile.
         n_cycles: whole cycles in the window (>= 1), after the warm-up.
         seed: PRNG seed of every run.
@@ -231,19 +243,28 @@ def run_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Pro
         warmup_s: [s] excluded start (whole control samples).
         progress: called as ``progress(stage, done, total)`` after each chunk; stage is
             "variants" or "uncertainty".
+        identified_lugre: the identified LuGre dynamic parameters (sigma0, sigma1 (3,)) of
+            variant ``"augmented-lugre"`` (its static part is ``identified``), or None.
 
     Returns:
         :class:`ComparisonResult`.
 
     Raises:
         ValueError: bad arguments, a profile outside the rig's workspace, a design whose
-            delay differs from the plant's, or a variant whose run goes non-finite.
+            delay differs from the plant's, a variant whose run goes non-finite,
+            ``"augmented-lugre"`` without ``identified_lugre``, or
+            ``"augmented-lugre-oracle"`` on a rig whose friction law is not ``"lugre"``.
     """
     variants = tuple(variants)
     unknown = [v for v in variants if v not in VARIANTS]
     if not variants or unknown or len(set(variants)) != len(variants):
         raise ValueError(f"variants: expected distinct names from {sorted(VARIANTS)}, got "
                          f"{variants}")
+    check_variant_inputs(variants, identified_lugre=identified_lugre,
+                         friction_law=true_plant_cfg.friction_law)
+    if identified_lugre is not None:
+        identified_lugre = LuGreModel(*(jnp.broadcast_to(jnp.asarray(x, jnp.float64), (3,))
+                                        for x in identified_lugre))
     if not (isinstance(n_cycles, int | np.integer) and n_cycles >= 1):
         raise ValueError(f"n_cycles: expected an integer >= 1, got {n_cycles!r}")
     sensor_cfg = SensorConfig.default() if sensor_cfg is None else sensor_cfg
@@ -268,8 +289,9 @@ def run_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Pro
     timing = {}
 
     t0 = time.perf_counter()
-    out = _chunked(lambda: _variants_init(st, identified, *args),
-                   lambda c, k0, m: _variants_chunk(st, identified, *args, c, k0, m),
+    out = _chunked(lambda: _variants_init(st, identified, identified_lugre, *args),
+                   lambda c, k0, m: _variants_chunk(st, identified, identified_lugre, *args,
+                                                    c, k0, m),
                    n, "variants", progress)
     timing["variants_s"] = time.perf_counter() - t0
     sims = {v: jax.tree.map(lambda x, i=i: x[i], out) for i, v in enumerate(variants)}
@@ -313,6 +335,10 @@ def run_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Pro
                    "kp_Nm_per_rad": design.kp.tolist(), "kd_Nms_per_rad": design.kd.tolist(),
                    "delay_samples": design.delay_samples, "stable": design.stable},
     }
+    if identified_lugre is not None:  # only then: configs of the other runs are unchanged
+        config["identified_lugre"] = {
+            "sigma0_Nm_per_rad": np.asarray(identified_lugre.sigma0).tolist(),
+            "sigma1_Nms_per_rad": np.asarray(identified_lugre.sigma1).tolist()}
     return ComparisonResult(
         variants=variants, metrics=metrics, sims=sims, t_start=t_start, t_end=t_end,
         period=float(profile.period), torque_limit=limit, uncertainty=spread,

@@ -11,7 +11,9 @@ import jax
 import jax.numpy as jnp
 
 from ctrl.control.estimators import AlphaBetaGains, alpha_beta, encoder_pose
+from ctrl.control.friction_observer import LuGreModel, lugre_feedforward, lugre_model_of_plant
 from ctrl.control.gains import AccelGains, GainDesign, JointGains, WorkspaceGains
+from ctrl.rig.plant import PlantConfig
 from ctrl.rig.types import Controller, Measurement, Reference
 from ident.core.linalg3 import matmul, matvec, solve3
 from ident.model.dynamics import torque
@@ -40,6 +42,8 @@ __all__ = [
     "augmented_rigid",
     "augmented_friction",
     "augmented_oracle",
+    "augmented_lugre",
+    "augmented_lugre_oracle",
     "computed_torque_rigid",
     "computed_torque_friction",
     "computed_torque_oracle",
@@ -320,6 +324,46 @@ def augmented_oracle(true_params: Params, design: GainDesign,
                      pd: Controller | None = None) -> Controller:
     """PD + feedforward with the plant's true parameters (the best a feedforward can do)."""
     return _augmented(true_params, design, pd, "augmented-oracle")
+
+
+def _augmented_lugre(params_model, lugre_model, design, pd, speed, name):
+    pd = plain_pd(params_model, design) if pd is None else pd
+    lead = (design.delay_samples + 0.5) * design.dt
+    ff = lugre_feedforward(params_model, lugre_model, lead_time=lead, dt=design.dt,
+                           speed=speed, est=design.estimator, name=f"lugre-feedforward-{speed}")
+    return augmented_pd(pd, ff, name=name)
+
+
+def augmented_lugre(params_identified: Params, lugre_model: LuGreModel, design: GainDesign,
+                    pd: Controller | None = None, speed: str = "reference") -> Controller:
+    """PD + feedforward with the screw friction from a LuGre observer (identified model).
+
+    The feedforward is :func:`ctrl.control.friction_observer.lugre_feedforward` of
+    ``params_identified`` (its screw Coulomb, Stribeck and viscous fields are the LuGre
+    static part) and ``lugre_model`` (sigma0, sigma1 (3,)), with the lead time of every
+    augmented variant, (d + 1/2) dt, and the design's rate filter for ``speed="measured"``.
+    ``pd`` defaults to :func:`plain_pd`.
+    """
+    return _augmented_lugre(params_identified, lugre_model, design, pd, speed,
+                            "augmented-lugre")
+
+
+def augmented_lugre_oracle(plant_cfg: PlantConfig, design: GainDesign,
+                           pd: Controller | None = None, speed: str = "reference") -> Controller:
+    """PD + LuGre-observer feedforward with the plant's true parameters.
+
+    The true static parameters ``plant_cfg.params`` (the same as :func:`augmented_oracle`'s)
+    and the true sigma0, sigma1 (:func:`ctrl.control.friction_observer.lugre_model_of_plant`).
+
+    Raises:
+        ValueError: ``plant_cfg.friction_law`` is not ``"lugre"`` (the plant has no LuGre
+            term, so there is no true LuGre model).
+    """
+    if plant_cfg.friction_law != "lugre":
+        raise ValueError(f"augmented_lugre_oracle: the plant's friction_law is "
+                         f"{plant_cfg.friction_law!r}, not 'lugre': it has no true LuGre model")
+    return _augmented_lugre(plant_cfg.params, lugre_model_of_plant(plant_cfg), design, pd,
+                            speed, "augmented-lugre-oracle")
 
 
 def _ct(params_model, design, name):

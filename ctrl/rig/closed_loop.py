@@ -268,8 +268,8 @@ def simulate_batch(plant_cfg: PlantConfig, controller: Controller, profile: Prof
 
 def to_runlog(sim: SimResult, profile: Profile, *, seed: int | None, plant_cfg: PlantConfig,
               sensor_cfg: SensorConfig, controller_name: str = "controller",
-              skip_cycles: int = 0, control_rate_hz: float = 1000.0, notes: str = "",
-              extra: dict | None = None):
+              controller_info: dict | None = None, skip_cycles: int = 0,
+              control_rate_hz: float = 1000.0, notes: str = "", extra: dict | None = None):
     """An :class:`ident.logs.runlog.RunLog` of the measured signals of one simulated run.
 
     The log holds what the rig would record: encoder theta, measured torque, load cell, AHRS
@@ -283,6 +283,9 @@ def to_runlog(sim: SimResult, profile: Profile, *, seed: int | None, plant_cfg: 
         seed: the run's seed (sidecar), or None.
         plant_cfg, sensor_cfg: the configuration that was run.
         controller_name: recorded in ``extra``.
+        controller_info: the controller's settings as plain JSON (e.g.
+            :func:`ctrl.rig.collect.collect_pd_info`), recorded as ``extra.collector``: what
+            output-error identification (``ctrl.sysid``) needs to replay the run.
         skip_cycles: whole cycles to drop from the start (warm-up); the log's time restarts
             at 0 s there (the profile phase is unchanged).
         control_rate_hz: [Hz] the run's control rate (the log's sample rate).
@@ -313,6 +316,7 @@ def to_runlog(sim: SimResult, profile: Profile, *, seed: int | None, plant_cfg: 
         load_timing="period",  # the plant holds the load over each period (ctrl.rig.plant)
         extra={"plant": plant_cfg.to_dict(), "sensors": sensor_cfg.to_dict(),
                "controller": controller_name, "warmup_cycles": int(skip_cycles),
+               **({"collector": controller_info} if controller_info is not None else {}),
                **(extra or {})})
     return RunLog(
         t=np.arange(n) / control_rate_hz, theta=cut(sim.meas.theta), tau=cut(sim.meas.tau),

@@ -21,7 +21,8 @@ from ident.model.params import FIELD_DOCS, Params
 from ident.model.profiles import Profile
 from ident.model.transmission import lead_per_radian, screw_state
 
-__all__ = ["CollectState", "collect_pd", "collect_gains", "collect_pd_info", "reflected_inertia"]
+__all__ = ["CollectState", "collect_pd", "collect_pd_step", "collect_gains", "collect_pd_info",
+           "reflected_inertia"]
 
 
 class CollectState(NamedTuple):
@@ -82,6 +83,30 @@ def _thaw(frozen: tuple) -> Params:
     return Params(**vals, conv=conv)
 
 
+def collect_pd_step(kp, kd, alpha, dt, state: CollectState, theta, th_ref, thd_ref):
+    """One sample of the data-collection PD: the command and the next state.
+
+    tau = kp (th_ref - theta) + kd (thd_ref - v), with v the first-order filtered backward
+    difference of the encoder, v_k = alpha v_(k-1) + (1 - alpha) (theta_k - theta_(k-1)) / dt.
+    The controller of :func:`collect_pd` and the output-error models of ``ctrl.sysid`` (which
+    replay a logged run of it) both call this.
+
+    Args:
+        kp, kd: (3,) [N m/rad], [N m s/rad] gains.
+        alpha: () [1] velocity filter pole; dt: () [s] control period.
+        state: :class:`CollectState` of the previous sample.
+        theta: (3,) [rad] encoder reading now.
+        th_ref, thd_ref: (3,) [rad], [rad/s] reference screw angles and rates now.
+
+    Returns:
+        (tau (3,) [N m], next :class:`CollectState`).
+    """
+    raw = (theta - state.theta_prev) / dt
+    vel = alpha * state.vel + (1.0 - alpha) * raw
+    tau = kp * (th_ref - theta) + kd * (thd_ref - vel)
+    return tau, CollectState(theta_prev=theta, vel=vel)
+
+
 @dataclass(frozen=True)
 class _CollectPD:
     """Value-hashable implementation (see :func:`collect_pd`)."""
@@ -102,11 +127,8 @@ class _CollectPD:
 
     def update(self, state: CollectState, t, meas: Measurement, ref: Reference):
         th_ref, thd_ref = self._reference(ref)
-        raw = (meas.theta - state.theta_prev) / self.dt
-        vel = self.alpha * state.vel + (1.0 - self.alpha) * raw
-        tau = jnp.asarray(self.kp) * (th_ref - meas.theta) + jnp.asarray(self.kd) * (
-            thd_ref - vel)
-        return tau, CollectState(theta_prev=meas.theta, vel=vel)
+        return collect_pd_step(jnp.asarray(self.kp), jnp.asarray(self.kd), self.alpha, self.dt,
+                               state, meas.theta, th_ref, thd_ref)
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ import jax
 import numpy as np
 
 from ctrl.rig.closed_loop import n_steps_of, simulate, to_runlog
+from ctrl.rig.collect import collect_pd_info
 from ctrl.rig.plant import PlantConfig
 from ctrl.rig.sensors import SensorConfig
 from ctrl.rig.true_rig import default_collector
@@ -74,8 +75,17 @@ def generate_log(plant_cfg: PlantConfig, sensor_cfg: SensorConfig, profile: Prof
     sim = jax.device_get(sim)
     _check_run(sim, plant_cfg, control_rate_hz)
     return to_runlog(sim, profile, seed=int(seed), plant_cfg=plant_cfg, sensor_cfg=sensor_cfg,
-                     controller_name=collector.name, skip_cycles=int(skip_cycles),
+                     controller_name=collector.name, controller_info=_info(collector),
+                     skip_cycles=int(skip_cycles),
                      control_rate_hz=control_rate_hz, notes=notes, extra=extra)
+
+
+def _info(controller: Controller) -> dict | None:
+    """:func:`ctrl.rig.collect.collect_pd_info` of a collection PD; None for another one."""
+    try:
+        return collect_pd_info(controller)
+    except TypeError:
+        return None
 
 
 def _check_run(sim, plant_cfg: PlantConfig, rate: float) -> None:

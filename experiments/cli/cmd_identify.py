@@ -2,7 +2,8 @@
 
     hipsim identify DATASET --method wls [--method lm ...] --out RUN_DIR [--force]
                     [--derivatives butter|kalman] [--cutoff-hz auto|HZ] [--holdout-cycles 2]
-                    [--no-validation-profile] [--model default|stribeck]
+                    [--no-validation-profile] [--model auto|smooth|stribeck|lugre]
+                    [--inverse-model default|stribeck]
                     [--prior-rel-std R] [--min-screw-speed 10] [--reversal-guard-ms 0]
                     [--no-torque-gains]
 
@@ -56,9 +57,15 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="skip the simulated sinusoid-profile validation run")
     p.add_argument("--validation-profile", default="sinusoid",
                    help="profile of the validation run (default %(default)s)")
-    p.add_argument("--model", choices=("default", "stribeck"), default="default",
-                   help="fitted structure (default %(default)s; stribeck adds the screw "
-                        "Stribeck excess)")
+    p.add_argument("--model", choices=("auto", "smooth", "stribeck", "lugre"), default="auto",
+                   help="friction structure: smooth (the inverse model alone, reversals cut), "
+                        "stribeck or lugre (then output error through the closed loop at the "
+                        "reversals: needs the collection PD in the sidecar), auto (stribeck "
+                        "when the sidecar records the collection PD, else smooth; default)")
+    p.add_argument("--inverse-model", choices=("default", "stribeck"), default="default",
+                   help="linear structure of the inverse-model stage (default %(default)s; "
+                        "stribeck adds the screw Stribeck excess at a fixed Stribeck "
+                        "velocity)")
     p.add_argument("--prior-rel-std", type=float, default=None,
                    help="Gaussian prior on the base parameters, relative std (default none)")
     p.add_argument("--min-screw-speed", type=float, default=10.0,
@@ -101,6 +108,10 @@ def _prep(args):
                       holdout_cycles=args.holdout_cycles)
 
 
+def _pct(a) -> str:
+    return ", ".join(f"{100 * x:.2f} %" for x in a)
+
+
 def run(args) -> int:
     from experiments.cli.identify_report import check_run_dir, identify_rig_log, write_identify_run
     from ident.fit.solvers import solver_from_name
@@ -126,7 +137,8 @@ def run(args) -> int:
 
     check_run_dir(Path(args.out), args.force)  # fail before the (long) fit
     try:
-        res = identify_rig_log(log_path, solvers=solvers, prep=prep, model=args.model,
+        res = identify_rig_log(log_path, solvers=solvers, prep=prep, model=args.inverse_model,
+                               structure=args.model,
                                prior_rel_std=args.prior_rel_std,
                                validation_profile=validation_profile, progress=progress)
     finally:
@@ -141,7 +153,18 @@ def run(args) -> int:
                   + "; away from reversals " + ", ".join(f"{100 * x:.2f} %"
                                                           for x in v.nrms_moving))
         print()
-    print(f"wrote {args.out}/ (report.md, validation.png, config.json, fit_*.json)")
+    if res.reversal is not None:
+        rr = res.reversal
+        print(f"output error ({rr.structure}): {rr.oe.message}")
+        for n, v, sd in zip(rr.oe.names, rr.oe.values, rr.oe.std, strict=True):
+            print(f"  {n:26s} {v:12.6g}  std {'held' if sd != sd else f'{sd:.3g}'}")
+        for k, v in rr.validation.items():
+            print(f"held-out simulation ({k}): NRMS {100 * v.nrms_total:.2f} %, within 50 ms of "
+                  f"reversals {_pct(v.nrms_reversal)}, largest reversal error "
+                  f"{', '.join(f'{x:.1f} %' for x in v.reversal_max_pct)} of the peak torque")
+        print()
+    extra = " reversals.png, friction.png, reversal.json," if res.reversal is not None else ""
+    print(f"wrote {args.out}/ (report.md, validation.png,{extra} config.json, fit_*.json)")
     if status.get("params") is not None:
         print(f"hipsim identify: params.json NOT written: {status['params']}", file=sys.stderr)
         return 1

@@ -16,6 +16,10 @@ load, before anything runs.
     true_params = ""        # optional JSON parameter file of the true rig ("" = calibrated default)
 
     [identify]
+    model = "auto"                 # friction structure: auto | smooth | stribeck | lugre
+                                   # (stribeck / lugre: output error at the reversals, after
+                                   # the inverse model; auto: stribeck when the log records
+                                   # its collection PD, else smooth)
     methods = ["wls", "adam"]      # ls | wls | lm | adam (first one feeds the controller)
     derivatives = "butter"         # butter | kalman
     cutoff_hz = "auto"             # [Hz], or "auto": cross-validated on the fitting cycles
@@ -73,6 +77,7 @@ class GenerateConfig:
 
 @dataclass(frozen=True)
 class IdentifyConfig:
+    model: str = "auto"
     methods: tuple[str, ...] = ("wls", "adam")
     derivatives: str = "butter"
     cutoff_hz: float | str = "auto"
@@ -118,6 +123,7 @@ _SECTIONS = {
 _CHOICES = {
     ("generate", "friction"): ("smooth", "stribeck", "lugre"),
     ("identify", "derivatives"): ("butter", "kalman"),
+    ("identify", "model"): ("auto", "smooth", "stribeck", "lugre"),
 }
 _FLOAT_LISTS: set[tuple[str, str]] = set()
 

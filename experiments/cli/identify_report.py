@@ -97,6 +97,7 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
                      model: str = "default", prior_rel_std: float | None = None,
                      nominal=None, validation_profile: str | None = "sinusoid",
                      validation_cycles: int = 2, validation_seed: int = 1,
+                     structure: str = "smooth",
                      progress: Callable[[str], None] | None = None) -> IdentifyRun:
     """:func:`ident.workflow.identify_run.identify_log` with the simulator's extras.
 
@@ -108,6 +109,12 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
             for a log without true parameters.
         validation_cycles: cycles of that run (after one warm-up cycle).
         validation_seed: PRNG seed of that run.
+        structure: friction structure (:data:`ctrl.sysid.reversal.STRUCTURES`): "smooth"
+            (the inverse model alone) or "stribeck" / "lugre" (then
+            :func:`ctrl.sysid.reversal.identify_reversals`: the inverse model on the torques
+            divided by the replayed gains, then output error at the reversals; the main
+            fit's ``params`` become the identified ones and ``reversal`` holds the stage), or
+            "auto": "stribeck" when the sidecar records the collection PD, else "smooth".
         progress: called with a short label before each stage.
 
     Returns:
@@ -149,9 +156,40 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
             log.meta, true, validation_profile, float(log.meta["profile"]["period_s"] or 1.0),
             validation_cycles, validation_seed)))
         t_sim = time.perf_counter() - t0
-    run = ident.identify_log(log, nominal=nominal, model=model, solvers=solvers, prep=prep,
-                             prior_rel_std=prior_rel_std, extra_validation=extra,
-                             progress=say, source=source)
+    if structure == "auto":
+        has_pd = isinstance((log.meta.get("extra") or {}).get("collector"), dict)
+        structure = "stribeck" if has_pd else "smooth"
+        if not has_pd:
+            notes.append("model 'auto': the sidecar has no 'extra.collector' (the collection "
+                         "PD), so output error cannot replay the run: the smooth inverse model "
+                         "was fitted")
+    reversal = None
+    if structure == "smooth":
+        run = ident.identify_log(log, nominal=nominal, model=model, solvers=solvers,
+                                 prep=prep, prior_rel_std=prior_rel_std,
+                                 extra_validation=extra, progress=say, source=source)
+    else:
+        from ctrl.sysid.reversal import identify_reversals
+
+        reversal = identify_reversals(
+            log, structure=structure, nominal=nominal, prep=prep, solvers=solvers,
+            inverse_options={"model": model, "prior_rel_std": prior_rel_std,
+                             "extra_validation": extra}, progress=say,
+            source=source or "RunLog")
+        if true is not None:
+            try:
+                tplant, _ = _plant_of(log.meta, true)
+            except (ValueError, KeyError, TypeError):
+                tplant = None
+            reversal = reversal._replace(true_params=true, true_plant=tplant)
+        run = reversal.inverse
+        m0 = run.methods[0]
+        fits = dict(run.fits)
+        fits[m0] = dataclasses.replace(fits[m0], params=reversal.params)
+        run = dataclasses.replace(run, fits=fits, reversal=reversal,
+                                  timings={**run.timings, **{f"reversal_{k}": v for k, v in
+                                                             reversal.timings.items()}},
+                                  notes=run.notes + reversal.notes)
     timings = dict(run.timings)
     if extra:
         timings["validation_simulation"] = t_sim
@@ -178,7 +216,7 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
     config = dict(run.config)
     config.update(validation_profile=validation_profile,
                   validation_cycles=int(validation_cycles),
-                  validation_seed=int(validation_seed))
+                  validation_seed=int(validation_seed), structure=structure)
     if run.gains is not None:
         config["torque_gains"] = {**config["torque_gains"], "truth_scale": None
                                   if gains_truth is None else gains_truth.tolist()}
@@ -365,7 +403,18 @@ def write_identify_run(run: IdentifyRun, out_dir, force: bool = False) -> dict:
                     status[key] = str(err)
         exports = {m: f"fit_{m}.json" if status[m] is None else f"not written: {status[m]}"
                    for m in run.methods}
-        (tmp / "report.md").write_text(_report(run, exports), encoding="utf-8")
+        report = _report(run, exports)
+        if run.reversal is not None:
+            from experiments.cli import reversal_report as rv
+
+            tp, tpl = _truth_of(run)
+            report += "\n" + rv.reversal_markdown(run.reversal, tp, tpl)
+            rv.plot_reversals(run.reversal, tmp / "reversals.png")
+            rv.plot_friction_curve(run.reversal, tmp / "friction.png", tp, tpl)
+            (tmp / "reversal.json").write_text(json.dumps(
+                rv.reversal_json(run.reversal), indent=2, allow_nan=False) + "\n",
+                encoding="utf-8")
+        (tmp / "report.md").write_text(report, encoding="utf-8")
         _plot(run, tmp / "validation.png")
         cfg = {**run.config, "timings_s": run.timings,
                "exports": {k: ("written" if v is None else v) for k, v in status.items()},
@@ -379,6 +428,12 @@ def write_identify_run(run: IdentifyRun, out_dir, force: bool = False) -> dict:
 
     build_run_dir(out, fill, lambda: check_run_dir(out, force))
     return status
+
+
+def _truth_of(run: IdentifyRun):
+    """(true Params, true PlantConfig) of the reversal stage's log, or (None, None)."""
+    rr = run.reversal
+    return rr.true_params, rr.true_plant
 
 
 def _json_default(x):

@@ -78,7 +78,8 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
         methods = cfg.identify.methods
         fc = cfg.identify.cutoff_hz
         fc_text = "a cross-validated cutoff" if fc == "auto" else f"{fc:g} Hz"
-        say(f"[2/4] identify: methods {', '.join(methods)}, derivatives "
+        say(f"[2/4] identify: model {cfg.identify.model}, methods {', '.join(methods)}, "
+            f"derivatives "
             f"{cfg.identify.derivatives} at {fc_text}, "
             f"{cfg.identify.holdout_cycles} held-out cycles")
         ident_run = identify_rig_log(
@@ -89,7 +90,9 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
                 reversal_guard_s=cfg.identify.reversal_guard_s,
                 torque_gains=cfg.identify.torque_gains,
                 torque_calibration_std=cfg.identify.torque_calibration_std),
-            prior_rel_std=cfg.identify.prior_rel_std or None)
+            prior_rel_std=cfg.identify.prior_rel_std or None, structure=cfg.identify.model,
+            progress=lambda label: say(f"      {label}") if label.startswith(
+                ("replay", "output error", "validation by")) else None)
         status = write_identify_run(ident_run, tmp / "identify")
         if status.get("params") is not None:
             raise ValueError(f"identification with {methods[0]!r} gave no usable parameters "

@@ -122,6 +122,9 @@ class IdentifyRun:
             ``chosen_hz``, ``shift_pct`` quantity -> [%], ``std_pct``,
             ``max_shift_over_std``).
         data: the fitted :class:`~ident.fit.data.IdentData` (selected, rescaled).
+        reversal: the output-error stage's result when a caller above ``ident`` ran it
+            (``ctrl.sysid.reversal.ReversalRun``; the main fit's ``params`` are then its
+            identified parameters); None otherwise.
     """
 
     methods: tuple[str, ...]
@@ -136,6 +139,7 @@ class IdentifyRun:
     gains_truth: np.ndarray | None = None
     sensitivity: dict | None = None
     data: IdentData | None = None
+    reversal: object = None
 
 
 def validate_fit(fit: FitResult, data: IdentData, t, name: str,

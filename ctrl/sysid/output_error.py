@@ -1,0 +1,905 @@
+"""Output-error identification of the reversal friction through the closed loop.
+
+Why. At a screw reversal the plant's Coulomb torque switches within one control period and
+the acceleration jumps; the zero-phase filtered derivatives an inverse-model fit needs smear
+the jump. On the default 20-cycle log, the inverse model evaluated with the *true*
+parameters misses the measured torque by 35-250 mN m RMS (std) where a screw turns slower
+than 10 rad/s, against 6-8 mN m of torque noise elsewhere (docs/identification.md, "Output
+error at the reversals"). A fit of the low-velocity friction on those samples fits the
+derivative error, not the friction. Output error needs no derivatives at the reversal: it
+simulates the model.
+
+What. The collection PD of the log (:func:`ctrl.rig.collect.collect_pd_step`, gains and
+velocity filter from the sidecar's ``extra.collector``, delay from ``extra.plant``) is
+replayed over the logged encoder angles and reference; this gives the controller's command
+at every sample exactly, up to the encoder quantisation (no torque-sensor noise, no torque
+gain error: the command is what the drive was told). Around each reversal a window of the
+run is then simulated, the model under the same PD, reference and measured load, starting
+from the logged state at the window's start (screw angles from the encoders, rates from the
+filtered derivatives at a time when every screw is turning fast, where they are accurate),
+and the simulated command is compared with the replayed one (multiple shooting: one short
+rollout per window, all windows in one vmapped ``lax.scan``). The fitted parameters enter
+through ``ctrl.rig.plant.plant_integrate``; the Jacobian is exact (``jax.jacfwd`` straight
+through the scan) and the Levenberg-Marquardt loop runs on the host around the jitted
+residual and Jacobian (:func:`_levenberg_marquardt`). Windows do not overlap, so their residuals
+are independent, and the covariance is the cluster-robust (sandwich) one over windows: the
+residual within a window is correlated (it is the closed loop's response to a model error
+or to the load noise), which the plain Gauss-Newton covariance would ignore.
+
+Why not optimistix here: its Gauss-Newton solvers linearise the residual with
+``jax.linearize``, which stores every intermediate of the scans; one such Jacobian-vector
+product took 8.2 s against 3.7 s for all eight columns by ``jacfwd`` on the default windows
+(and 72 s against 30 s to compile).
+
+Assumptions, stated: the drive applies the commanded torque (an actuator torque-constant
+error scales every identified torque, the same common factor as the inverse model's); the
+parameters not fitted here (inertias, eq. 16 load terms, Coulomb, viscous) come from the
+inverse-model fit on the fast samples, where it is accurate; their covariance is propagated
+into the intervals (:class:`Nuisance`), to first order.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from ctrl.rig.collect import CollectState, collect_pd_step
+from ctrl.rig.plant import PlantConfig, plant_integrate
+from ident.fit.codes import IdentCode
+from ident.model.params import FIELD_DOCS, Params
+from ident.model.transmission import screw_state
+from ident.workflow.signal import ident_data_from_log
+
+__all__ = [
+    "CollectorInfo",
+    "collector_info",
+    "OEStructure",
+    "OE_STRUCTURES",
+    "OEData",
+    "parameter_value",
+    "reversal_windows",
+    "LogSignals",
+    "replay_log",
+    "windows_of",
+    "oe_data_from_log",
+    "rollout",
+    "rollout_compiled",
+    "SETTLE",
+    "OEFit",
+    "Nuisance",
+    "fit_output_error",
+    "DIVERGENCE_FACTOR",
+    "IDENTIFIABLE_REL_STD",
+]
+
+DIVERGENCE_FACTOR = 50.0
+"""A fit whose final cost exceeds this times its initial cost is reported as diverged."""
+
+IDENTIFIABLE_REL_STD = 0.25
+"""[1] Fisher test: a fitted parameter whose relative Cramer-Rao std (from the information of
+the windows at the fitted residual level) exceeds this is "not identifiable from this log":
+it is held at its start value and the fit is repeated without it."""
+
+_PLANT_FIELDS = {"lugre_sigma0": ("N m/rad", (3,)), "lugre_sigma1": ("N m s/rad", (3,))}
+
+
+class CollectorInfo(NamedTuple):
+    """The collection PD of a log, as the sidecar records it.
+
+    Attributes:
+        kp: (3,) [N m/rad] proportional gains; kd: (3,) [N m s/rad] derivative gains.
+        alpha: () [1] pole of the velocity filter; dt: () [s] control period.
+        delay: [samples] command delay of the rig (``extra.plant.delay``).
+        torque_limit: () [N m] saturation of the drives.
+    """
+
+    kp: np.ndarray
+    kd: np.ndarray
+    alpha: float
+    dt: float
+    delay: int
+    torque_limit: float
+
+
+def collector_info(meta: dict, source: str = "log") -> CollectorInfo:
+    """The :class:`CollectorInfo` of a log's sidecar (``extra.collector`` and ``extra.plant``).
+
+    Raises:
+        ValueError: naming ``source`` and the key, when the sidecar does not say how the run
+            was controlled (output error must replay the controller).
+    """
+    extra = meta.get("extra") if isinstance(meta, dict) else None
+    col = (extra or {}).get("collector")
+    if not isinstance(col, dict):
+        raise ValueError(
+            f"{source}: the sidecar has no 'extra.collector' (the collection PD's gains, "
+            "velocity filter and period, as ctrl.rig.collect.collect_pd_info writes them); "
+            "output-error identification replays that controller and cannot run without it")
+    plant = (extra or {}).get("plant") or {}
+    try:
+        kp = np.asarray(col["kp_Nm_per_rad"], dtype=np.float64).reshape(3)
+        kd = np.asarray(col["kd_Nms_per_rad"], dtype=np.float64).reshape(3)
+        alpha = float(col["velocity_filter_alpha"])
+        dt = float(col["control_period_s"])
+    except (KeyError, TypeError, ValueError) as e:
+        raise ValueError(f"{source}: sidecar 'extra.collector': expected kp_Nm_per_rad and "
+                         f"kd_Nms_per_rad (3 numbers each), velocity_filter_alpha and "
+                         f"control_period_s (numbers): {e}") from None
+    delay = plant.get("delay")
+    if isinstance(delay, bool) or not isinstance(delay, int) or delay < 0:
+        raise ValueError(f"{source}: sidecar 'extra.plant.delay': expected the command delay "
+                         f"in samples (an integer >= 0), got {delay!r}")
+    limit = float(plant.get("torque_limit", math.inf))
+    ok = (np.all(np.isfinite(np.r_[kp, kd])) and np.all(kp >= 0) and np.all(kd >= 0)
+          and 0 <= alpha < 1 and dt > 0 and limit > 0)
+    if not ok:
+        raise ValueError(f"{source}: sidecar 'extra.collector': gains must be finite and >= 0, "
+                         f"0 <= alpha < 1, period > 0; got kp={kp.tolist()}, kd={kd.tolist()}, "
+                         f"alpha={alpha}, period={dt}")
+    return CollectorInfo(kp=kp, kd=kd, alpha=alpha, dt=dt, delay=int(delay),
+                         torque_limit=limit)
+
+
+def _parse_entry(name: str):
+    """'field' or 'field[i]' -> (field, index or None (all three), home 'params'|'plant')."""
+    field, index = name, None
+    if name.endswith("]") and "[" in name:
+        field, rest = name[:-1].split("[", 1)
+        index = int(rest)
+    if field in _PLANT_FIELDS:
+        shape, home = _PLANT_FIELDS[field][1], "plant"
+    elif field in FIELD_DOCS:
+        shape, home = FIELD_DOCS[field][1], "params"
+    else:
+        raise ValueError(f"OEStructure.fitted: unknown parameter {name!r}: {field!r} is neither "
+                         "a field of ident.model.params.Params nor lugre_sigma0 / "
+                         "lugre_sigma1")
+    if index is not None and not (shape and 0 <= index < shape[0]):
+        raise ValueError(f"OEStructure.fitted: index of {name!r} out of range for shape "
+                         f"{shape}")
+    return field, index, home
+
+
+@dataclass(frozen=True)
+class OEStructure:
+    """A friction structure fitted by output error (static, hashable).
+
+    Attributes:
+        name: the structure's name.
+        friction_law: the simulated model's law: ``"smooth"`` (the Params torque of
+            ``ident.model.dynamics`` with its smooth-sign widths and Stribeck term) or
+            ``"lugre"`` (LuGre bristle dynamics at the screws, ``ctrl.rig.plant``).
+        fitted: parameter names: ``"field[i]"`` for one element of a (3,) field, ``"field"``
+            for a scalar field or for one value shared by the three screws; fields of
+            :class:`~ident.model.params.Params` or ``lugre_sigma0`` / ``lugre_sigma1``.
+        substeps: RK4 sub-steps per control period of the model (the smooth model with a
+            0.25 rad/s width is stiff near rest: 6 keep RK4 stable, docs/true-rig.md).
+    """
+
+    name: str
+    friction_law: str
+    fitted: tuple[str, ...]
+    substeps: int = 6
+
+    def __post_init__(self):
+        if self.friction_law not in ("smooth", "lugre"):
+            raise ValueError(f"OEStructure.friction_law: expected 'smooth' or 'lugre', got "
+                             f"{self.friction_law!r}")
+        if not self.fitted or len(set(self.fitted)) != len(self.fitted):
+            raise ValueError(f"OEStructure.fitted: expected distinct names, got {self.fitted}")
+        for n in self.fitted:
+            _parse_entry(n)
+        if not (isinstance(self.substeps, int) and self.substeps >= 1):
+            raise ValueError(f"OEStructure.substeps: expected an integer >= 1, got "
+                             f"{self.substeps!r}")
+
+    def without(self, names) -> OEStructure:
+        """The structure with ``names`` no longer fitted."""
+        return OEStructure(self.name, self.friction_law,
+                           tuple(n for n in self.fitted if n not in set(names)), self.substeps)
+
+
+_STRIBECK = tuple(f"screw_stribeck[{i}]" for i in range(3))
+OE_STRUCTURES = {
+    "stribeck": OEStructure("stribeck", "smooth", _STRIBECK + (
+        "screw_stribeck_velocity", "screw_width")),
+    "lugre": OEStructure("lugre", "lugre", _STRIBECK + (
+        "screw_stribeck_velocity", "lugre_sigma0", "lugre_sigma1")),
+}
+"""The named structures: ``stribeck`` (static: the Stribeck excess per screw, one Stribeck
+velocity and one smooth-sign width) and ``lugre`` (dynamic: the same Stribeck excess and
+velocity, one bristle stiffness sigma0 and damping sigma1 shared by the screws). The Coulomb
+and viscous levels are those of the inverse model, which the fast samples determine: refitted
+here (``screw_coulomb[i]`` may be added to a structure) they moved by 3-4 times the std the
+reversal windows state, a sign that the windows' information about them is overstated
+(3-seed trial, docs/identification.md)."""
+
+
+def _get(params: Params, plant: PlantConfig, name):
+    field, index, home = _parse_entry(name)
+    src = params if home == "params" else plant
+    v = jnp.asarray(getattr(src, field), dtype=jnp.float64)
+    return v[index] if index is not None else (v[0] if v.ndim else v)
+
+
+def parameter_value(params: Params, plant: PlantConfig, name: str) -> float:
+    """The value of an output-error parameter name (:class:`OEStructure`) in the model."""
+    _parse_entry(name)
+    return float(_get(params, plant, name))
+
+
+def _set(params: Params, plant: PlantConfig, names, values):
+    """(params, plant) with the named entries set to ``values`` (traceable)."""
+    changes: dict[str, dict] = {"params": {}, "plant": {}}
+    for n, v in zip(names, values, strict=True):
+        field, index, home = _parse_entry(n)
+        src = params if home == "params" else plant
+        cur = changes[home].get(field, jnp.asarray(getattr(src, field), dtype=jnp.float64))
+        if cur.ndim == 0:
+            cur = v
+        elif index is None:
+            cur = jnp.full(cur.shape, v)
+        else:
+            cur = cur.at[index].set(v)
+        changes[home][field] = cur
+    params = params.replace(**changes["params"]) if changes["params"] else params
+    plant = plant.replace(**changes["plant"]) if changes["plant"] else plant
+    return params, plant.replace(params=params)
+
+
+class OEData(NamedTuple):
+    """The windows of one log, as arrays (a pytree; M windows of W samples).
+
+    Attributes:
+        start: (M,) int, log index of each window's first sample.
+        q0, qd0: (M, 3) [rad, rad/s] gait state at the window start.
+        theta_prev, vel: (M, 3) [rad, rad/s] collection-PD state before the start sample.
+        pending: (M, d, 3) [N m] commands issued before the start and applied in the window.
+        th_ref, thd_ref: (M, W, 3) [rad, rad/s] reference screw angles and rates.
+        load: (M, W) [N] measured axial load (the model's input, held over each period).
+        u: (M, W, 3) [N m] the replayed PD command (the output compared with the model's).
+        mask: (M, W) 1.0 where the sample counts in the residual, 0.0 in the padding.
+        sqrt_w: (3,) [1/(N m)] per-screw residual weights.
+    """
+
+    start: jax.Array
+    q0: jax.Array
+    qd0: jax.Array
+    theta_prev: jax.Array
+    vel: jax.Array
+    pending: jax.Array
+    th_ref: jax.Array
+    thd_ref: jax.Array
+    load: jax.Array
+    u: jax.Array
+    mask: jax.Array
+    sqrt_w: jax.Array
+
+    @property
+    def n_windows(self) -> int:
+        return int(np.shape(self.start)[0])
+
+    @property
+    def n_rows(self) -> int:
+        """Residual rows that count (3 per unmasked sample)."""
+        return int(3 * np.sum(np.asarray(self.mask)))
+
+
+def reversal_windows(screw_speed, fs: float, pre_s: float = 0.02, post_s: float = 0.05,
+                     edge_speed: float = 15.0):
+    """Non-overlapping windows, one around each screw reversal (overlapping ones merged).
+
+    A reversal of screw i is a sign change of its (filtered) speed. Its window runs from
+    ``pre_s`` before to ``post_s`` after; windows that overlap are merged into one, and
+    each start is moved back (by at most ``pre_s``) to the last sample where every screw
+    turns faster than ``edge_speed``, so that the rollout starts from an accurately known
+    state.
+
+    Args:
+        screw_speed: (N, 3) [rad/s] filtered screw rates of the log.
+        fs: [Hz] sample rate.
+        pre_s, post_s: [s] window extent before / after a reversal (> 0).
+        edge_speed: [rad/s] speed every screw should exceed at a window's start.
+
+    Returns:
+        (starts (M,) int, lengths (M,) int), in samples.
+
+    Raises:
+        ValueError: a window shorter than the reversal (``post_s`` ends before the reversing
+            screw is back above ``edge_speed``), or no reversal in the log.
+    """
+    v = np.asarray(screw_speed, dtype=np.float64)
+    pre, post = int(round(pre_s * fs)), int(round(post_s * fs))
+    if pre < 1 or post < 1:
+        raise ValueError(f"reversal_windows: pre_s and post_s must span at least one sample, "
+                         f"got {pre_s} s, {post_s} s at {fs} Hz")
+    events = []
+    for i in range(3):
+        s = np.signbit(v[:, i])
+        for k in np.nonzero(s[1:] != s[:-1])[0] + 1:
+            if pre + SETTLE <= k < len(v) - post:
+                events.append((int(k), i))
+    if not events:
+        raise ValueError("reversal_windows: no screw reversal far enough from the log's ends")
+    events.sort()
+    for k, i in events:
+        fast = np.nonzero(np.abs(v[k:, i]) >= edge_speed)[0]
+        back = fast[0] if fast.size else len(v)
+        if back > post:
+            raise ValueError(
+                f"reversal_windows: the window ({post_s * 1e3:.0f} ms after the reversal) is "
+                f"shorter than the reversal of screw {i + 1} at sample {k}: it stays below "
+                f"{edge_speed:g} rad/s for {back / fs * 1e3:.0f} ms; lengthen post_s")
+    spans = []
+    for k, _i in events:
+        a, b = k - pre, k + post
+        if spans and a <= spans[-1][1]:
+            spans[-1][1] = max(spans[-1][1], b)
+        else:
+            spans.append([a, b])
+    starts, lengths = [], []
+    lo = SETTLE
+    for a, b in spans:
+        allfast = np.all(np.abs(v[max(lo, a - pre):a + 1]) >= edge_speed, axis=1)
+        idx = np.nonzero(allfast)[0]
+        a2 = max(lo, a - pre) + int(idx[-1]) if idx.size else a
+        a2 = max(a2, lo)
+        starts.append(a2)
+        lengths.append(b - a2)
+        lo = b
+    return np.asarray(starts, dtype=np.int64), np.asarray(lengths, dtype=np.int64)
+
+
+@partial(jax.jit, static_argnames=("delay",))
+def _replay(kp, kd, alpha, dt, theta, th_ref, thd_ref, delay):
+    """The collection PD over a logged run: commands u (N, 3) and the PD state before each
+    sample, (theta_prev (N, 3), vel (N, 3))."""
+    init = CollectState(theta_prev=theta[0], vel=thd_ref[0])
+
+    def step(s, x):
+        th, tr, tdr = x
+        u, s1 = collect_pd_step(kp, kd, alpha, dt, s, th, tr, tdr)
+        return s1, (u, s.theta_prev, s.vel)
+
+    _, (u, tp, vel) = lax.scan(step, init, (theta, th_ref, thd_ref))
+    return u, tp, vel
+
+
+class LogSignals(NamedTuple):
+    """A log replayed through its collection PD, sample by sample (host arrays, N samples).
+
+    Attributes:
+        u: (N, 3) [N m] the PD command issued at each sample (saturated).
+        theta_prev, vel: (N, 3) [rad, rad/s] the PD state before each sample.
+        th_ref, thd_ref: (N, 3) [rad, rad/s] reference screw angles and rates.
+        q, qd: (N, 3) [rad, rad/s] filtered gait state at each sample (not moved to the
+            period midpoints).
+        screw_speed: (N, 3) [rad/s] filtered screw rates.
+        load: (N,) [N] measured load; tau: (N, 3) [N m] measured torque.
+        delay: [samples] command delay; fs: [Hz] sample rate.
+        replay_std: (3,) [N m] std of tau[k + d] - u[k] (the torque noise when the replay
+            is right); replay_gain: (3,) [1] least-squares gain of tau[k + d] on u[k] (the
+            torque measurement's gain 1 + g_i, if the drive applies the command exactly).
+    """
+
+    u: np.ndarray
+    theta_prev: np.ndarray
+    vel: np.ndarray
+    th_ref: np.ndarray
+    thd_ref: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    screw_speed: np.ndarray
+    load: np.ndarray
+    tau: np.ndarray
+    delay: int
+    fs: float
+    replay_std: np.ndarray
+    replay_gain: np.ndarray
+
+
+SETTLE = 20
+"""[samples] the PD replay's velocity filter starts from a guess at the log's first sample;
+after 20 samples its error has decayed by alpha^20 (< 1e-10 at the default 200 Hz filter),
+so no window starts earlier."""
+
+
+def replay_log(log, params: Params, info: CollectorInfo, *, cutoff_hz: float = 200.0,
+               source: str = "log") -> LogSignals:
+    """Replay the collection PD over a log and check it reproduces the logged torques.
+
+    Raises:
+        ValueError: the collector's period is not the log's; its replay misses the logged
+            torques by more than 10 % of their RMS (wrong gains, filter, delay or sign).
+    """
+    fs = float(log.sample_rate)
+    if not math.isclose(1.0 / fs, info.dt, rel_tol=1e-6):
+        raise ValueError(f"{source}: the collector's period {info.dt} s differs from the log's "
+                         f"sample period {1.0 / fs} s")
+    n = log.n_samples
+    d = info.delay
+    if n < 2 * SETTLE + d + 2:
+        raise ValueError(f"{source}: {n} samples; output error needs at least "
+                         f"{2 * SETTLE + d + 2}")
+    theta = np.asarray(log.theta, dtype=np.float64)
+    ref_q = np.asarray(log.ref_q, dtype=np.float64)
+    ref_qd = np.gradient(ref_q, 1.0 / fs, axis=0, edge_order=2)
+    th_ref, thd_ref = jax.vmap(lambda a, b: screw_state(params, a, b))(ref_q, ref_qd)
+    u, tp, vel = _replay(jnp.asarray(info.kp), jnp.asarray(info.kd), info.alpha, info.dt,
+                         jnp.asarray(theta), th_ref, thd_ref, d)
+    u = np.clip(np.asarray(u), -info.torque_limit, info.torque_limit)
+    tau = np.asarray(log.tau, dtype=np.float64)
+    tm, um = tau[SETTLE + d:], u[SETTLE:n - d]
+    gain = np.sum(tm * um, axis=0) / np.sum(um * um, axis=0)
+    res = tm - gain * um
+    rstd = res.std(axis=0)
+    trms = np.sqrt(np.mean(tm**2, axis=0))
+    if np.any(rstd > 0.1 * trms) or np.any(np.abs(gain - 1.0) > 0.2):
+        raise ValueError(
+            f"{source}: the sidecar's collection PD does not reproduce the logged torques: "
+            f"its replay (delay {d}) misses them by {np.round(rstd, 4).tolist()} N m RMS per "
+            f"motor (torques {np.round(trms, 3).tolist()} N m RMS) with gains "
+            f"{np.round(gain, 3).tolist()}; the gains, filter, delay or torque sign in "
+            "'extra.collector'/'extra.plant' are not those of the run")
+    d_log = ident_data_from_log(log, params, "butter", cutoff_hz, trim_s=0.0,
+                                torque_timing="instant", load_timing="instant")
+    _, sp = jax.vmap(lambda a, b: screw_state(params, a, b))(jnp.asarray(d_log.q),
+                                                             jnp.asarray(d_log.qd))
+    return LogSignals(u=u, theta_prev=np.asarray(tp), vel=np.asarray(vel),
+                      th_ref=np.asarray(th_ref), thd_ref=np.asarray(thd_ref),
+                      q=np.asarray(d_log.q), qd=np.asarray(d_log.qd),
+                      screw_speed=np.asarray(sp), load=np.asarray(log.load, dtype=np.float64),
+                      tau=tau, delay=d, fs=fs, replay_std=rstd, replay_gain=gain)
+
+
+def windows_of(sig: LogSignals, starts, lengths) -> OEData:
+    """The :class:`OEData` of windows (starts (M,), lengths (M,) samples) of a replayed log,
+    padded to the longest (weights one)."""
+    starts = np.asarray(starts, dtype=np.int64)
+    lengths = np.asarray(lengths, dtype=np.int64)
+    n = sig.u.shape[0]
+    d = sig.delay
+    if np.any(starts < SETTLE) or np.any(starts + lengths > n) or np.any(lengths < 1):
+        raise ValueError(f"windows_of: windows must lie in samples {SETTLE}..{n} with a "
+                         "positive length")
+    W = int(lengths.max())
+    idx = np.minimum(starts[:, None] + np.arange(W)[None, :], n - 1)
+    mask = np.arange(W)[None, :] < lengths[:, None]
+    pend = (np.stack([sig.u[starts - d + j] for j in range(d)], axis=1) if d
+            else np.zeros((len(starts), 0, 3)))
+    return OEData(
+        start=jnp.asarray(starts), q0=jnp.asarray(sig.q[starts]),
+        qd0=jnp.asarray(sig.qd[starts]), theta_prev=jnp.asarray(sig.theta_prev[starts]),
+        vel=jnp.asarray(sig.vel[starts]), pending=jnp.asarray(pend),
+        th_ref=jnp.asarray(sig.th_ref[idx]), thd_ref=jnp.asarray(sig.thd_ref[idx]),
+        load=jnp.asarray(sig.load[idx]), u=jnp.asarray(sig.u[idx]),
+        mask=jnp.asarray(mask, dtype=jnp.float64), sqrt_w=jnp.ones(3))
+
+
+def oe_data_from_log(log, params: Params, info: CollectorInfo, *, cutoff_hz: float = 200.0,
+                     pre_s: float = 0.02, post_s: float = 0.05, edge_speed: float = 15.0,
+                     source: str = "log"):
+    """The reversal windows of a log as :class:`OEData`, and its :class:`LogSignals`.
+
+    Args:
+        log: :class:`ident.logs.runlog.RunLog` with reference columns.
+        params: model parameters (geometry for the kinematics).
+        info: the log's collection PD (:func:`collector_info`).
+        cutoff_hz: [Hz] derivative cutoff for the windows' initial rates.
+        pre_s, post_s, edge_speed: window placement (:func:`reversal_windows`).
+        source: how errors name the log.
+
+    Returns:
+        ``(data, signals)``.
+
+    Raises:
+        ValueError: see :func:`replay_log` and :func:`reversal_windows`.
+    """
+    sig = replay_log(log, params, info, cutoff_hz=cutoff_hz, source=source)
+    starts, lengths = reversal_windows(sig.screw_speed, sig.fs, pre_s, post_s, edge_speed)
+    return windows_of(sig, starts, lengths), sig
+
+
+def _lugre_z0(plant: PlantConfig, params: Params, thd0):
+    """Steady-state bristle deflection (3,) [rad] at screw speed thd0 (3,) [rad/s]."""
+    fc = params.screw_coulomb
+    g = fc + params.screw_stribeck * jnp.exp(-((thd0 / params.screw_stribeck_velocity) ** 2))
+    return jnp.sign(thd0) * g / plant.lugre_sigma0
+
+
+def rollout(struct: OEStructure, params: Params, plant: PlantConfig, info: CollectorInfo,
+            data: OEData):
+    """The model's PD command (M, W, 3) [N m] in every window (vmapped ``lax.scan``).
+
+    Each window starts from (q0, qd0) with the PD state and pending commands of the log; at
+    every sample the model's encoder angle goes into :func:`collect_pd_step` (no
+    quantisation: it would make the output piecewise constant in the parameters), the
+    pending command is applied over the period with the measured load, and the command
+    issued is the output.
+    """
+    kp, kd = jnp.asarray(info.kp), jnp.asarray(info.kd)
+    dt = info.dt
+    lugre = struct.friction_law == "lugre"
+
+    def window(q0, qd0, tp, vel, pending, th_ref, thd_ref, load):
+        th0, thd0 = screw_state(params, q0, qd0)
+        z0 = _lugre_z0(plant, params, thd0) if lugre else jnp.zeros(3)
+
+        def step(c, x):
+            q, qd, z, cs, pend = c
+            tr, tdr, f = x
+            th, _ = screw_state(params, q)
+            u, cs1 = collect_pd_step(kp, kd, info.alpha, dt, cs, th, tr, tdr)
+            u = jnp.clip(u, -info.torque_limit, info.torque_limit)
+            if pend.shape[0]:
+                tau, pend1 = pend[0], jnp.concatenate([pend[1:], u[None]], axis=0)
+            else:
+                tau, pend1 = u, pend
+            q1, qd1, z1, _ = plant_integrate(plant, q, qd, z, tau, f, dt, struct.substeps)
+            return (q1, qd1, z1, cs1, pend1), u
+
+        init = (q0, qd0, z0, CollectState(theta_prev=tp, vel=vel), pending)
+        _, u = lax.scan(step, init, (th_ref, thd_ref, load))
+        return u
+
+    return jax.vmap(window)(data.q0, data.qd0, data.theta_prev, data.vel, data.pending,
+                            data.th_ref, data.thd_ref, data.load)
+
+
+class _Args(NamedTuple):
+    params: Params
+    plant: PlantConfig
+    data: OEData
+    scale: jax.Array
+    prior_mean: jax.Array
+    prior_isd: jax.Array
+
+
+def _residual(struct: OEStructure, info: CollectorInfo, u, a: _Args):
+    """Weighted residuals: (M W 3,) data rows (zero in the padding), then prior rows."""
+    vals = a.scale * jnp.exp(u)
+    params, plant = _set(a.params, a.plant, struct.fitted, vals)
+    sim = rollout(struct, params, plant, info, a.data)
+    r = ((sim - a.data.u) * a.data.sqrt_w * a.data.mask[..., None]).reshape(-1)
+    return jnp.concatenate([r, (vals - a.prior_mean) * a.prior_isd])
+
+
+_INFO: dict = {}
+
+
+def _info_key(info: CollectorInfo):
+    """A hashable key for ``info`` (a static argument of the jitted residuals)."""
+    key = (tuple(np.asarray(info.kp).tolist()), tuple(np.asarray(info.kd).tolist()),
+           float(info.alpha), float(info.dt), int(info.delay), float(info.torque_limit))
+    _INFO[key] = info
+    return key
+
+
+@partial(jax.jit, static_argnames=("struct", "info_key"))
+def _res(struct, info_key, u, a):
+    return _residual(struct, _INFO[info_key], u, a)
+
+
+@partial(jax.jit, static_argnames=("struct", "info_key"))
+def _res_jac_exact(struct, info_key, u, a):
+    """Residual (R,) and its exact Jacobian (R, K): forward mode straight through the scan
+    (``jax.jacfwd``: the K tangents travel with the rollout). ``jax.linearize``, which
+    optimistix's Gauss-Newton solvers use, stores every intermediate of the scans and took
+    2.2x longer for one column than this for eight on the default windows."""
+    f = partial(_residual, struct, _INFO[info_key])
+
+    def with_value(v):
+        r = f(v, a)
+        return r, r
+
+    J, r = jax.jacfwd(with_value, has_aux=True)(u)
+    return r, J
+
+
+FD_STEP = 1e-6
+"""Forward-difference step in the log variables (a relative step of 1e-6 in each value)."""
+
+
+@partial(jax.jit, static_argnames=("struct", "info_key"))
+def _res_jac_fd(struct, info_key, u, a):
+    """Residual and a forward-difference Jacobian (the MuJoCo sysid / BIRDy way): K + 1
+    rollouts, vmapped."""
+    f = partial(_residual, struct, _INFO[info_key])
+    pts = jnp.concatenate([u[None], u[None] + FD_STEP * jnp.eye(u.shape[0])], axis=0)
+    rs = jax.vmap(lambda v: f(v, a))(pts)
+    return rs[0], ((rs[1:] - rs[0]) / FD_STEP).T
+
+
+def _levenberg_marquardt(res, res_jac, u0, max_steps, xtol, ftol):
+    """Levenberg-Marquardt with Marquardt's diagonal scaling and Nielsen's damping rule
+    (Madsen, Nielsen, Tingleff 2004, "Methods for non-linear least squares problems",
+    alg. 3.16), on the host around the jitted residual and Jacobian.
+
+    Stops when a step changes every variable by less than ``xtol`` (relative, plus xtol
+    absolute: the variables are logs) or an accepted step lowers the cost by less than
+    ``ftol`` of it.
+
+    Returns:
+        (u, converged, jacobians, cost0, cost, r, J) with cost = |r|^2 and r, J at u;
+        jacobians counts the Jacobian evaluations (the iterations that were accepted).
+    """
+    u = np.asarray(u0, dtype=np.float64)
+    r, J = (np.asarray(x) for x in res_jac(u))
+    cost0 = cost = float(r @ r)
+    if not math.isfinite(cost0):
+        return u, False, 1, cost0, cost0, r, J
+    A, g = J.T @ J, J.T @ r
+    D = np.maximum(np.diag(A), 1e-300)
+    mu, nu = 1e-3, 2.0
+    n_jac, trials, converged = 1, 0, False
+    while n_jac <= max_steps and trials < 4 * max_steps:
+        trials += 1
+        h = np.linalg.solve(A + mu * np.diag(D), -g)
+        if np.all(np.abs(h) <= xtol * (np.abs(u) + xtol)):
+            converged = True
+            break
+        u_new = u + h
+        r_new = np.asarray(res(u_new))
+        cost_new = float(r_new @ r_new) if np.all(np.isfinite(r_new)) else math.inf
+        pred = float(h @ (mu * D * h - g))  # twice the predicted reduction of cost / 2
+        rho = (cost - cost_new) / pred if pred > 0 else -1.0
+        if rho > 0:
+            small = cost - cost_new <= ftol * cost
+            u = u_new
+            r, J = (np.asarray(x) for x in res_jac(u))
+            n_jac += 1
+            cost = float(r @ r)
+            A, g = J.T @ J, J.T @ r
+            D = np.maximum(D, np.diag(A))
+            mu *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+            nu = 2.0
+            if small:
+                converged = True
+                break
+        else:
+            mu, nu = mu * nu, nu * 2.0
+    return u, converged, n_jac, cost0, cost, r, J
+
+
+class Nuisance(NamedTuple):
+    """Parameters of the inverse-model fit that the output error takes as known, with their
+    covariance, so that their uncertainty reaches the output-error estimates.
+
+    Attributes:
+        spec: the inverse-model :class:`~ident.model.regressor.IdentSpec` (static).
+        index: positions in its linear coordinates (base ones, e.g. inertias, c_F, c_0,
+            viscous) whose uncertainty is propagated.
+        cov: (n, n) their covariance [SI].
+    """
+
+    spec: object
+    index: tuple[int, ...]
+    cov: np.ndarray
+
+
+@partial(jax.jit, static_argnames=("struct", "info_key", "spec", "index"))
+def _nuisance_jac(struct, info_key, spec, index, u, a):
+    """d residual / d (nuisance coordinates) (R, n) at u, forward mode."""
+    from ident.model.regressor import linear_coords, with_linear_coords
+
+    theta0 = linear_coords(spec, a.params)
+    idx = jnp.asarray(index)
+
+    def f(delta):
+        p = with_linear_coords(a.params, spec, theta0.at[idx].add(delta))
+        return _residual(struct, _INFO[info_key], u, a._replace(
+            params=p, plant=a.plant.replace(params=p)))
+
+    return jax.jacfwd(f)(jnp.zeros(len(index)))
+
+
+class OEFit(NamedTuple):
+    """Outcome of :func:`fit_output_error`.
+
+    Attributes:
+        structure: the :class:`OEStructure` finally fitted (without the parameters the
+            Fisher test held).
+        names: (K,) all requested parameter names; values: (K,) estimates [SI] (held ones at
+            their start values); std: (K,) cluster-robust std (NaN for held ones);
+            rel_std_cr: (K,) relative Cramer-Rao std of the first pass (the Fisher test's
+            number, for every requested parameter).
+        held: names held at their start values by the Fisher test (not identifiable from
+            this log; their bound is in ``rel_std_cr``).
+        params, plant: the model with the estimates substituted.
+        code: :class:`~ident.fit.codes.IdentCode`; message: what happened.
+        iterations: Jacobian evaluations (accepted LM steps + 1) of the final pass; cost0,
+            cost: initial / final sum of squared weighted residuals (data + prior rows);
+            rms: (3,) [N m] RMS command residual per screw at the estimate; n_windows;
+            elapsed_s: wall time [s].
+    """
+
+    structure: OEStructure
+    names: tuple[str, ...]
+    values: np.ndarray
+    std: np.ndarray
+    rel_std_cr: np.ndarray
+    held: tuple[str, ...]
+    params: Params
+    plant: PlantConfig
+    code: IdentCode
+    message: str
+    iterations: int
+    cost0: float
+    cost: float
+    rms: np.ndarray
+    n_windows: int
+    elapsed_s: float
+
+
+def _covariance(J, r, vals, data: OEData, n_prior_rows: int):
+    """Plain Cramer-Rao and cluster-robust (over windows) covariance of the values.
+
+    J (R, K) is d r / d u with u = log(value / scale), so d r / d value = J / value.
+    """
+    K = J.shape[1]
+    M = data.n_windows
+    nd = J.shape[0] - n_prior_rows
+    Jp = J / vals[None, :]
+    Jd, rd, Jpr = Jp[:nd], r[:nd], Jp[nd:]
+    s2 = float(rd @ rd) / max(data.n_rows - K, 1)
+    prior_part = Jpr.T @ Jpr
+    H = Jd.T @ Jd / s2 + prior_part
+    Hinv = np.linalg.pinv(H)
+    g = np.einsum("mkp,mk->mp", Jd.reshape(M, -1, K), rd.reshape(M, -1)) / s2
+    cov_rob = Hinv @ (g.T @ g + prior_part) @ Hinv
+    return Hinv, cov_rob
+
+
+def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStructure | str,
+                     *, info: CollectorInfo | None = None, prior: dict | None = None,
+                     start: dict | None = None, cutoff_hz: float = 200.0,
+                     pre_s: float = 0.02, post_s: float = 0.05, max_steps: int = 30,
+                     xtol: float = 1e-6, ftol: float = 1e-10,
+                     fisher_limit: float = IDENTIFIABLE_REL_STD,
+                     jacobian: str = "exact", data: OEData | None = None,
+                     nuisance: Nuisance | None = None, source: str = "log") -> OEFit:
+    """Fit the reversal friction of a log by output error through the closed loop.
+
+    Args:
+        log: the run log (:class:`ident.logs.runlog.RunLog`) with ``extra.collector``.
+        params: the model's parameters (e.g. the inverse-model fit); every value not fitted
+            is taken from here.
+        plant: the model's :class:`~ctrl.rig.plant.PlantConfig` (its ``params`` are replaced
+            by ``params`` and its law by the structure's; torque limit and LuGre start
+            values come from here).
+        structure: an :class:`OEStructure` or a name from :data:`OE_STRUCTURES`.
+        info: the collection PD (default :func:`collector_info` of the sidecar).
+        prior: name -> (mean, std) Gaussian prior rows (e.g. the inverse-model Coulomb).
+        start: name -> start value (default: the value in ``params`` / ``plant``).
+        cutoff_hz, pre_s, post_s: :func:`oe_data_from_log`.
+        max_steps: most Jacobian evaluations; xtol, ftol: see :func:`_levenberg_marquardt`.
+        fisher_limit: :data:`IDENTIFIABLE_REL_STD`.
+        jacobian: ``"exact"`` (forward mode) or ``"fd"`` (forward differences; benchmark).
+        data: precomputed :func:`oe_data_from_log` data (skips the windows' preparation).
+        nuisance: inverse-model parameters taken as known whose covariance is added to the
+            estimates' (linearised: G cov G^T with G the estimates' response to them).
+        source: how errors name the log.
+
+    Returns:
+        :class:`OEFit` (``std`` includes the nuisance part). A fit whose final cost exceeds
+        :data:`DIVERGENCE_FACTOR` times the initial one, or is not finite, has code DIVERGED
+        and the start values.
+
+    Raises:
+        ValueError: an unknown structure name, a log without controller information,
+            windows shorter than a reversal, non-positive start values, a prior or start
+            for a parameter that is not fitted.
+    """
+    import time
+
+    t0 = time.perf_counter()
+    if isinstance(structure, str):
+        if structure not in OE_STRUCTURES:
+            raise ValueError(f"structure: expected one of {sorted(OE_STRUCTURES)}, got "
+                             f"{structure!r}")
+        structure = OE_STRUCTURES[structure]
+    if jacobian not in ("exact", "fd"):
+        raise ValueError(f"jacobian: expected 'exact' or 'fd', got {jacobian!r}")
+    info = collector_info(log.meta, source) if info is None else info
+    fields = {f: getattr(plant, f) for f in plant.__dataclass_fields__}
+    fields.update(params=params, friction_law=structure.friction_law,
+                  coarse_substeps=0, substeps=structure.substeps)
+    plant = PlantConfig(**fields)
+    if data is None:
+        data, _ = oe_data_from_log(log, params, info, cutoff_hz=cutoff_hz, pre_s=pre_s,
+                                   post_s=post_s, source=source)
+    prior = dict(prior or {})
+    start = dict(start or {})
+    names = structure.fitted
+    unknown = [n for n in list(prior) + list(start) if n not in names]
+    if unknown:
+        raise ValueError(f"fit_output_error: prior/start for parameters not fitted: {unknown}")
+    start_all = {n: float(start.get(n, _get(params, plant, n))) for n in names}
+    bad = {n: v for n, v in start_all.items() if not v > 0}
+    if bad:
+        raise ValueError(f"fit_output_error: start values must be > 0 (the fit works on their "
+                         f"logarithms), got {bad}")
+    # weights: 1 / RMS command residual per screw at the start values (fixed for the fit)
+    p0, pl0 = _set(params, plant, names, jnp.asarray([start_all[n] for n in names]))
+    m = np.asarray(data.mask)[..., None]
+
+    def rms_of(p, pl):
+        sim = np.asarray(_rollout_jit(structure, _info_key(info), p, pl, data))
+        return np.sqrt(np.sum(((sim - np.asarray(data.u)) ** 2) * m, axis=(0, 1)) / m.sum())
+
+    data = data._replace(sqrt_w=jnp.asarray(1.0 / np.maximum(rms_of(p0, pl0), 1e-9)))
+    key = _info_key(info)
+    struct, held = structure, ()
+    rel_cr_all = np.full(len(names), np.nan)
+    for first in (True, False):
+        fitted = struct.fitted
+        scale = np.asarray([start_all[n] for n in fitted])
+        pm = np.asarray([prior[n][0] if n in prior else 0.0 for n in fitted])
+        pisd = np.asarray([1.0 / prior[n][1] if n in prior else 0.0 for n in fitted])
+        a = _Args(params=params, plant=plant, data=data, scale=jnp.asarray(scale),
+                  prior_mean=jnp.asarray(pm), prior_isd=jnp.asarray(pisd))
+        rj = _res_jac_exact if jacobian == "exact" else _res_jac_fd
+        u, ok, n_jac, c0, c1, r, J = _levenberg_marquardt(
+            lambda v, a=a, s=struct: _res(s, key, jnp.asarray(v), a),
+            lambda v, a=a, s=struct, rj=rj: rj(s, key, jnp.asarray(v), a),
+            np.zeros(len(fitted)), max_steps, xtol, ftol)
+        diverged = not (math.isfinite(c1) and c1 <= DIVERGENCE_FACTOR * c0)
+        if diverged:
+            u = np.zeros(len(fitted))
+        vals = scale * np.exp(u)
+        cov_cr, cov_rob = _covariance(J, r, vals, data, len(fitted))
+        rel = np.sqrt(np.maximum(np.diag(cov_cr), 0.0)) / np.abs(vals)
+        if first:
+            for n, rv in zip(fitted, rel, strict=True):
+                rel_cr_all[names.index(n)] = rv
+            weak = tuple(n for n, rv in zip(fitted, rel, strict=True) if not rv <= fisher_limit)
+            if weak and len(weak) < len(fitted) and not diverged:
+                held, struct = weak, struct.without(weak)
+                continue
+        break
+    if nuisance is not None and len(nuisance.index) and not diverged:
+        Jn = np.asarray(_nuisance_jac(struct, key, nuisance.spec, tuple(nuisance.index),
+                                      jnp.asarray(u), a))
+        Jv = J / vals[None, :]
+        G = -np.linalg.pinv(Jv.T @ Jv) @ (Jv.T @ Jn)
+        cov_rob = cov_rob + G @ np.asarray(nuisance.cov) @ G.T
+    values = np.asarray([start_all[n] for n in names])
+    std = np.full(len(names), np.nan)
+    for k, n in enumerate(struct.fitted):
+        values[names.index(n)] = vals[k]
+        std[names.index(n)] = math.sqrt(max(cov_rob[k, k], 0.0))
+    p_fit, pl_fit = _set(params, plant, names, jnp.asarray(values))
+    rms = rms_of(p_fit, pl_fit)
+    if diverged:
+        code, msg = IdentCode.DIVERGED, (f"diverged: final cost {c1:.3g} > "
+                                         f"{DIVERGENCE_FACTOR:g} x the initial {c0:.3g}; "
+                                         "start values kept")
+    elif ok:
+        code, msg = IdentCode.SUCCESS, f"converged ({n_jac} Jacobian evaluations)"
+    else:
+        code, msg = IdentCode.MAX_STEPS, f"stopped after {n_jac} Jacobian evaluations"
+    if held:
+        msg += (f"; not identifiable from this log (relative Cramer-Rao std > "
+                f"{fisher_limit:g}), held at the start value: {', '.join(held)}")
+    return OEFit(structure=struct, names=names, values=values, std=std,
+                 rel_std_cr=rel_cr_all, held=held, params=p_fit, plant=pl_fit, code=code,
+                 message=msg, iterations=n_jac, cost0=c0, cost=c1, rms=rms,
+                 n_windows=data.n_windows, elapsed_s=time.perf_counter() - t0)
+
+
+@partial(jax.jit, static_argnames=("struct", "info_key"))
+def _rollout_jit(struct, info_key, params, plant, data):
+    return rollout(struct, params, plant, _INFO[info_key], data)
+
+
+def rollout_compiled(struct: OEStructure, params: Params, plant: PlantConfig,
+                     info: CollectorInfo, data: OEData):
+    """:func:`rollout`, jitted (one compiled program per structure, controller and shape)."""
+    return _rollout_jit(struct, _info_key(info), params, plant, data)

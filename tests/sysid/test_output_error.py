@@ -1,0 +1,192 @@
+"""Output error at the reversals (ctrl.sysid): windows, replay, rollout at the truth, fits."""
+
+import copy
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+import ident
+from ctrl.rig.generate import generate_log
+from ctrl.rig.plant import model_params
+from ctrl.rig.sensors import SensorConfig
+from ctrl.rig.true_rig import default_plant_config
+from ctrl.sysid import output_error as oe
+from ctrl.sysid.reversal import STRUCTURES, identify_reversals, model_plant
+from ident.fit.codes import IdentCode
+
+# ----------------------------------------------------------------- fast: inputs and windows
+
+
+def test_collector_info_names_the_missing_key():
+    with pytest.raises(ValueError, match=r"run\.csv: the sidecar has no 'extra\.collector'"):
+        oe.collector_info({"extra": {"plant": {"delay": 1}}}, "run.csv")
+    meta = {"extra": {"collector": {"kp_Nm_per_rad": [1, 1, 1], "kd_Nms_per_rad": [0.1] * 3,
+                                    "velocity_filter_alpha": 0.3, "control_period_s": 1e-3},
+                      "plant": {}}}
+    with pytest.raises(ValueError, match=r"'extra\.plant\.delay'"):
+        oe.collector_info(meta, "run.csv")
+    meta["extra"]["plant"]["delay"] = 1
+    bad = copy.deepcopy(meta)
+    bad["extra"]["collector"]["kp_Nm_per_rad"] = [1, 1]
+    with pytest.raises(ValueError, match=r"kp_Nm_per_rad"):
+        oe.collector_info(bad, "run.csv")
+    info = oe.collector_info(meta, "run.csv")
+    assert info.delay == 1 and info.kp.shape == (3,) and math.isinf(info.torque_limit)
+
+
+def test_structure_names_and_fields_are_checked():
+    with pytest.raises(ValueError, match=r"unknown parameter 'screw_colomb\[0\]': 'screw_colomb'"):
+        oe.OEStructure("x", "smooth", ("screw_colomb[0]",))
+    with pytest.raises(ValueError, match="out of range"):
+        oe.OEStructure("x", "smooth", ("screw_coulomb[3]",))
+    with pytest.raises(ValueError, match="friction_law"):
+        oe.OEStructure("x", "stribeck", ("screw_width",))
+    st = oe.OE_STRUCTURES["stribeck"].without(["screw_width"])
+    assert "screw_width" not in st.fitted and len(st.fitted) == 7
+    assert STRUCTURES == ("smooth", "stribeck", "lugre")
+
+
+def _speed(n=3000, fs=1000.0, period=1.0, amp=100.0):
+    t = np.arange(n) / fs
+    return np.stack([amp * np.sin(2 * np.pi * t / period + ph) for ph in (0.3, 1.5, 2.9)],
+                    axis=1)
+
+
+def test_reversal_windows_cover_each_reversal_without_overlap():
+    v = _speed()
+    starts, lengths = oe.reversal_windows(v, 1000.0, pre_s=0.02, post_s=0.05)
+    ends = starts + lengths
+    assert np.all(starts[1:] >= ends[:-1])  # independent windows
+    for i in range(3):  # every reversal (far enough from the ends) sits inside a window
+        s = np.signbit(v[:, i])
+        for k in np.nonzero(s[1:] != s[:-1])[0] + 1:
+            if 40 <= k < len(v) - 50:
+                assert np.any((starts <= k) & (k < ends)), (i, k)
+    # every start is at a sample where all screws turn faster than the edge speed, or at
+    # most pre_s before the first reversal's window
+    assert np.all(np.abs(v[starts]).min(axis=1) >= 15.0)
+
+
+def test_reversal_windows_refuse_a_window_shorter_than_the_reversal():
+    v = _speed(amp=20.0)  # slow: each reversal spends ~ 130 ms below 15 rad/s
+    with pytest.raises(ValueError, match=r"shorter than the reversal of screw \d at sample"):
+        oe.reversal_windows(v, 1000.0, pre_s=0.02, post_s=0.03)
+
+
+# ------------------------------------------------------- slow: a simulated log of the rig
+
+
+@pytest.fixture(scope="module")
+def rig_log():
+    """5 ISO cycles of the default (stribeck) rig, seed 3, with the collection PD."""
+    plant = default_plant_config()
+    return generate_log(plant, SensorConfig.default(), ident.iso14242_walking(), 5, 3), plant
+
+
+@pytest.mark.slow
+def test_replay_reproduces_the_logged_torques(rig_log):
+    log, plant = rig_log
+    info = oe.collector_info(log.meta)
+    sig = oe.replay_log(log, model_params(plant), info)
+    # the replayed command is the applied torque exactly: what remains is the sensor noise
+    # (0.005 N m white), so its std matches it to the sampling error of 5000 samples (~1 %,
+    # 5 % allowed); the fitted gains are the seed's torque gain errors 1 + g_i
+    np.testing.assert_allclose(sig.replay_std, 0.005, rtol=0.05)
+    import jax
+
+    from ctrl.rig.closed_loop import run_sensor_errors
+
+    g = np.asarray(run_sensor_errors(SensorConfig.default(), jax.random.PRNGKey(3)).torque_gain)
+    np.testing.assert_allclose(sig.replay_gain, 1.0 + g, atol=2e-4)  # std ~ 2e-5
+    # a wrong delay is refused with the numbers
+    meta = copy.deepcopy(log.meta)
+    meta["extra"]["plant"]["delay"] = 3
+    with pytest.raises(ValueError, match="does not reproduce the logged torques"):
+        oe.replay_log(log, model_params(plant), oe.collector_info(meta))
+
+
+@pytest.mark.slow
+def test_rollout_at_the_truth_matches_the_replayed_command(rig_log):
+    log, plant = rig_log
+    info = oe.collector_info(log.meta)
+    pm = model_params(plant)
+    data, _ = oe.oe_data_from_log(log, pm, info)
+    st = oe.OE_STRUCTURES["stribeck"]
+    mp = model_plant(pm, info, "smooth")
+    m = np.asarray(data.mask)[..., None]
+
+    def rms(p):
+        u = np.asarray(oe.rollout_compiled(st, p, mp.replace(params=p), info, data))
+        return np.sqrt(np.sum((u - np.asarray(data.u)) ** 2 * m, axis=(0, 1)) / m.sum())
+
+    at_truth = rms(pm)
+    without_stribeck = rms(pm.replace(screw_stribeck=np.zeros(3)))
+    # at the truth only the load-cell noise (an input here) and the initial rates separate
+    # the model from the rig: under 1.5 mN m (measured 0.55-0.62); the Stribeck term alone
+    # moves the command by 8-16 mN m, so the output is informative about it
+    assert np.all(at_truth < 1.5e-3), at_truth
+    assert np.all(without_stribeck > 5 * at_truth), (without_stribeck, at_truth)
+
+
+@pytest.mark.slow
+def test_output_error_round_trip_from_a_perturbed_start(rig_log):
+    log, plant = rig_log
+    info = oe.collector_info(log.meta)
+    pm = model_params(plant)
+    st = oe.OEStructure("levels", "smooth", tuple(f"screw_stribeck[{i}]" for i in range(3))
+                        + ("screw_stribeck_velocity",))
+    truth = np.r_[np.asarray(pm.screw_stribeck), float(pm.screw_stribeck_velocity)]
+    start = dict(zip(st.fitted, truth * np.array([1.4, 0.7, 1.3, 0.6]), strict=True))
+    fit = oe.fit_output_error(log, pm, model_plant(pm, info, "smooth"), st, info=info,
+                              start=start)
+    assert fit.code == IdentCode.SUCCESS, fit.message
+    # everything else at the truth: the estimate is within 1 % (the load noise and the
+    # window starts leave ~0.1-0.3 %), and within 5 stated std of it
+    np.testing.assert_allclose(fit.values, truth, rtol=0.01)
+    assert np.all(np.abs(fit.values - truth) < 5 * fit.std), (fit.values, fit.std)
+    assert fit.iterations <= 15
+    assert fit.cost < 1e-2 * fit.cost0
+
+
+@pytest.mark.slow
+def test_a_non_finite_start_is_reported_as_diverged_never_nan(rig_log):
+    log, plant = rig_log
+    info = oe.collector_info(log.meta)
+    pm = model_params(plant)
+    st = oe.OEStructure("width", "smooth", ("screw_width",), substeps=1)
+    # a width of 1e-9 rad/s makes the model's Coulomb law a step that RK4 with one sub-step
+    # cannot integrate: the rollout blows up, the initial cost is not finite
+    fit = oe.fit_output_error(log, pm, model_plant(pm, info, "smooth", substeps=1), st,
+                              info=info, start={"screw_width": 1e-9})
+    assert fit.code == IdentCode.DIVERGED, fit.message
+    assert np.all(np.isfinite(fit.values)) and fit.values[0] == 1e-9
+    assert "diverged" in fit.message
+
+
+@pytest.mark.slow
+def test_fisher_test_holds_what_the_log_cannot_determine(rig_log):
+    log, plant = rig_log
+    info = oe.collector_info(log.meta)
+    # a rig without any Stribeck term: its Stribeck velocity has no effect on the torque
+    # once the level goes to zero, so it is held at its start value, with the bound
+    p0 = model_params(plant).replace(screw_stribeck=np.full(3, 1e-6))
+    st = oe.OEStructure("v", "smooth", ("screw_stribeck_velocity", "screw_coulomb[0]"))
+    fit = oe.fit_output_error(log, p0, model_plant(p0, info, "smooth"), st, info=info,
+                              start={"screw_stribeck_velocity": 8.0})
+    assert fit.held == ("screw_stribeck_velocity",), fit.message
+    assert fit.rel_std_cr[0] > oe.IDENTIFIABLE_REL_STD
+    assert fit.values[0] == 8.0 and math.isnan(fit.std[0])
+    assert "not identifiable from this log" in fit.message
+
+
+@pytest.mark.slow
+def test_identify_reversals_refuses_an_unknown_structure_and_a_log_without_the_pd(rig_log):
+    log, _ = rig_log
+    with pytest.raises(ValueError, match="model: expected one of"):
+        identify_reversals(log, structure="dahl")
+    meta = copy.deepcopy(log.meta)
+    del meta["extra"]["collector"]
+    with pytest.raises(ValueError, match="no 'extra.collector'"):
+        identify_reversals(dataclasses.replace(log, meta=meta), structure="stribeck")
