@@ -32,7 +32,7 @@ from ctrl.control.friction_observer import LuGreModel
 from ctrl.control.gains import GainDesign, design_gains
 from ctrl.rig.closed_loop import n_steps_of, sim_init, sim_run
 from ctrl.rig.parallel import batch_map
-from ctrl.rig.plant import PlantConfig
+from ctrl.rig.plant import PlantConfig, static_params
 from ctrl.rig.sensors import SensorConfig
 from ident.core.linalg3 import solve3
 from ident.model.dynamics import torque
@@ -115,7 +115,7 @@ class _Static:
 def _bank(st: _Static, identified: Params, lugre: LuGreModel | None, plant: PlantConfig):
     # lugre (the identified LuGre model) is None unless given; the plant is passed on to the
     # builders that take it (the LuGre oracle), the others get its params exactly as before
-    return C.controller_bank(*(build_variant(v, identified, plant.params, st.design,
+    return C.controller_bank(*(build_variant(v, identified, static_params(plant), st.design,
                                              identified_lugre=lugre, true_plant=plant)
                                for v in st.variants))
 
@@ -306,7 +306,7 @@ def run_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Pro
                for v, s in sims.items()}
     first = sims[variants[0]]
     keep = np.asarray(first.t) >= t_start
-    mismatch = _mismatch(identified, true_plant_cfg.params, first, keep, design)
+    mismatch = _mismatch(identified, static_params(true_plant_cfg), first, keep, design)
 
     spread = None
     if n_draws is not None:

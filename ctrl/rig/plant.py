@@ -27,6 +27,7 @@ __all__ = [
     "PlantConfig",
     "PlantState",
     "PlantSample",
+    "static_params",
     "plant_init",
     "plant_step",
     "plant_accel",
@@ -239,6 +240,18 @@ def model_params(cfg: PlantConfig) -> Params:
         z3 = jnp.zeros(3)
         sharp.update(screw_coulomb=z3, screw_stribeck=z3, screw_viscous=z3)
     return p.replace(**sharp)
+
+
+def static_params(cfg: PlantConfig) -> Params:
+    """The Params of the plant's static friction as it acts: its true parameters with the
+    sharp sign widths of the ``"stribeck"`` and ``"lugre"`` laws (for ``"lugre"``, the
+    steady-state Stribeck curve of its bristles). What a static-feedforward oracle uses: the
+    parameters' own ``screw_width`` (the smooth default 0.5 rad/s) is not the plant's law."""
+    p = cfg.params
+    if cfg.friction_law == "smooth":
+        return p
+    return p.replace(screw_width=cfg.sign_width,
+                     slider_width=cfg.sign_width * lead_per_radian(p))
 
 
 def plant_accel(cfg: PlantConfig, q, qd, z, tau, load):

@@ -284,7 +284,8 @@ class OEData(NamedTuple):
 
     @property
     def n_windows(self) -> int:
-        return int(np.shape(self.start)[0])
+        """Windows that count (the padding windows have an all-zero mask)."""
+        return int(np.sum(np.any(np.asarray(self.mask) > 0, axis=1)))
 
     @property
     def n_rows(self) -> int:
@@ -292,8 +293,8 @@ class OEData(NamedTuple):
         return int(3 * np.sum(np.asarray(self.mask)))
 
 
-def reversal_windows(screw_speed, fs: float, pre_s: float = 0.02, post_s: float = 0.05,
-                     edge_speed: float = 15.0):
+def reversal_windows(screw_speed, fs: float, pre_s: float = 0.02,
+                     post_s: float | None = None, edge_speed: float = 15.0):
     """Non-overlapping windows, one around each screw reversal (overlapping ones merged).
 
     A reversal of screw i is a sign change of its (filtered) speed. Its window runs from
@@ -305,7 +306,9 @@ def reversal_windows(screw_speed, fs: float, pre_s: float = 0.02, post_s: float 
     Args:
         screw_speed: (N, 3) [rad/s] filtered screw rates of the log.
         fs: [Hz] sample rate.
-        pre_s, post_s: [s] window extent before / after a reversal (> 0).
+        pre_s, post_s: [s] window extent before / after a reversal (> 0); ``post_s`` None:
+            the longest time any reversal of the log spends below ``edge_speed`` after its
+            sign change, plus 10 ms, and at least 50 ms.
         edge_speed: [rad/s] speed every screw should exceed at a window's start.
 
     Returns:
@@ -316,7 +319,17 @@ def reversal_windows(screw_speed, fs: float, pre_s: float = 0.02, post_s: float 
             screw is back above ``edge_speed``), or no reversal in the log.
     """
     v = np.asarray(screw_speed, dtype=np.float64)
-    pre, post = int(round(pre_s * fs)), int(round(post_s * fs))
+    pre = int(round(pre_s * fs))
+    if post_s is None:
+        dwell = [0]
+        for i in range(3):
+            s = np.signbit(v[:, i])
+            for k in np.nonzero(s[1:] != s[:-1])[0] + 1:
+                fast = np.nonzero(np.abs(v[k:, i]) >= edge_speed)[0]
+                if fast.size:
+                    dwell.append(int(fast[0]))
+        post_s = max(0.05, (max(dwell) + round(0.01 * fs)) / fs)
+    post = int(round(post_s * fs))
     if pre < 1 or post < 1:
         raise ValueError(f"reversal_windows: pre_s and post_s must span at least one sample, "
                          f"got {pre_s} s, {post_s} s at {fs} Hz")
@@ -459,9 +472,15 @@ def replay_log(log, params: Params, info: CollectorInfo, *, cutoff_hz: float = 2
                       tau=tau, delay=d, fs=fs, replay_std=rstd, replay_gain=gain)
 
 
-def windows_of(sig: LogSignals, starts, lengths) -> OEData:
+WINDOW_QUANTUM = 25
+"""[samples] window lengths are padded up to a multiple of this (masked)."""
+COUNT_QUANTUM = 8
+"""Window counts are padded up to a multiple of this (windows with an all-zero mask)."""
+
+
+def windows_of(sig: LogSignals, starts, lengths, pad: bool = True) -> OEData:
     """The :class:`OEData` of windows (starts (M,), lengths (M,) samples) of a replayed log,
-    padded to the longest (weights one)."""
+    padded to the longest (weights one); ``pad``: round the shapes up (below)."""
     starts = np.asarray(starts, dtype=np.int64)
     lengths = np.asarray(lengths, dtype=np.int64)
     n = sig.u.shape[0]
@@ -469,7 +488,14 @@ def windows_of(sig: LogSignals, starts, lengths) -> OEData:
     if np.any(starts < SETTLE) or np.any(starts + lengths > n) or np.any(lengths < 1):
         raise ValueError(f"windows_of: windows must lie in samples {SETTLE}..{n} with a "
                          "positive length")
-    W = int(lengths.max())
+    # shapes rounded up (W to 25 samples, M to 8 windows; the padding is masked), so that
+    # logs of similar length share one compiled rollout and Jacobian
+    wq, mq = (WINDOW_QUANTUM, COUNT_QUANTUM) if pad else (1, 1)
+    W = -(-int(lengths.max()) // wq) * wq
+    m_real = len(starts)
+    m_pad = -(-m_real // mq) * mq
+    starts = np.concatenate([starts, np.full(m_pad - m_real, starts[0])])
+    lengths = np.concatenate([lengths, np.zeros(m_pad - m_real, dtype=np.int64)])
     idx = np.minimum(starts[:, None] + np.arange(W)[None, :], n - 1)
     mask = np.arange(W)[None, :] < lengths[:, None]
     pend = (np.stack([sig.u[starts - d + j] for j in range(d)], axis=1) if d
@@ -484,8 +510,8 @@ def windows_of(sig: LogSignals, starts, lengths) -> OEData:
 
 
 def oe_data_from_log(log, params: Params, info: CollectorInfo, *, cutoff_hz: float = 200.0,
-                     pre_s: float = 0.02, post_s: float = 0.05, edge_speed: float = 15.0,
-                     source: str = "log"):
+                     pre_s: float = 0.02, post_s: float | None = None,
+                     edge_speed: float = 15.0, source: str = "log"):
     """The reversal windows of a log as :class:`OEData`, and its :class:`LogSignals`.
 
     Args:
@@ -519,10 +545,14 @@ def rollout(struct: OEStructure, params: Params, plant: PlantConfig, info: Colle
     """The model's PD command (M, W, 3) [N m] in every window (vmapped ``lax.scan``).
 
     Each window starts from (q0, qd0) with the PD state and pending commands of the log; at
-    every sample the model's encoder angle goes into :func:`collect_pd_step` (no
-    quantisation: it would make the output piecewise constant in the parameters), the
-    pending command is applied over the period with the measured load, and the command
-    issued is the output.
+    every sample the model's encoder angle goes into :func:`collect_pd_step` unquantised
+    (quantising it would make the output piecewise constant in the parameters), the pending
+    command is applied over the period with the measured load, and the command issued is the
+    output. The rig's PD saw quantised angles: that command noise (about 1.4 mN m through the
+    derivative term) drives the rig but not the model, and dominates the command residual at
+    the true parameters (0.55-0.62 mN m RMS; 0.12-0.16 mN m with unquantised encoders).
+    Adding the log's quantisation error estimated as logged minus smoothed angle made it
+    worse (0.7-1.1 mN m: near the reversals the smoothing's own error exceeds a count).
     """
     kp, kd = jnp.asarray(info.kp), jnp.asarray(info.kd)
     dt = info.dt
@@ -744,7 +774,7 @@ def _covariance(J, r, vals, data: OEData, n_prior_rows: int):
     J (R, K) is d r / d u with u = log(value / scale), so d r / d value = J / value.
     """
     K = J.shape[1]
-    M = data.n_windows
+    M = int(np.shape(data.mask)[0])  # padding windows contribute zero rows
     nd = J.shape[0] - n_prior_rows
     Jp = J / vals[None, :]
     Jd, rd, Jpr = Jp[:nd], r[:nd], Jp[nd:]
@@ -760,7 +790,7 @@ def _covariance(J, r, vals, data: OEData, n_prior_rows: int):
 def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStructure | str,
                      *, info: CollectorInfo | None = None, prior: dict | None = None,
                      start: dict | None = None, cutoff_hz: float = 200.0,
-                     pre_s: float = 0.02, post_s: float = 0.05, max_steps: int = 30,
+                     pre_s: float = 0.02, post_s: float | None = None, max_steps: int = 30,
                      xtol: float = 1e-6, ftol: float = 1e-10,
                      fisher_limit: float = IDENTIFIABLE_REL_STD,
                      jacobian: str = "exact", data: OEData | None = None,

@@ -135,7 +135,7 @@ def simulate_validation(log, params: Params, plant: PlantConfig, info: Collector
         raise ValueError(f"{source}: no sample where every screw turns faster than 15 rad/s")
     k0 = SETTLE + int(cand[0])
     n = sig.u.shape[0]
-    data = windows_of(sig, [k0], [n - k0])
+    data = windows_of(sig, [k0], [n - k0], pad=False)
     struct = OEStructure("validation", plant.friction_law, ("screw_width",), plant.substeps)
     u_sim = np.asarray(rollout_compiled(struct, params, plant.replace(params=params), info,
                                         data))[0]

@@ -1,7 +1,13 @@
 """``hipsim compare``: every controller variant on the simulated rig, then the uncertainty.
 
     hipsim compare --params RUN_DIR/params.json [--profile iso14242-walking] [--cycles 3]
-                   [--uncertainty-samples 100] [--out DIR] [--force]
+                   [--uncertainty-samples 100] [--friction stribeck|lugre|smooth]
+                   [--out DIR] [--force]
+
+With ``--friction lugre`` the variants gain ``augmented-lugre-oracle`` (the LuGre observer
+with the rig's true bristle parameters) and, when ``RUN_DIR/reversal.json`` comes from
+``hipsim identify --model lugre``, ``augmented-lugre`` (the observer with the identified
+ones).
 
 Parses the options, calls :func:`ctrl.compare.run_comparison` (parameters and draws from
 :func:`ctrl.compare.load_identified` / :func:`ctrl.compare.parameter_draws`), prints the
@@ -53,6 +59,30 @@ def _argv_of(args) -> list[str]:
     return out + ["--out", str(args.out) if args.out is not None else "DEFAULT"]
 
 
+def identified_lugre(params_path: Path):
+    """The identified LuGre bristle model beside a params file (``reversal.json`` of a
+    ``hipsim identify --model lugre`` run), or None when there is none."""
+    import json
+
+    import numpy as np
+
+    from ctrl.control.friction_observer import LuGreModel
+
+    path = Path(params_path).parent / "reversal.json"
+    if not path.is_file():
+        return None
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+        if d.get("structure") != "lugre":
+            return None
+        vals = dict(zip(d["names"], d["values"], strict=True))
+        return LuGreModel(sigma0=np.full(3, float(vals["lugre_sigma0"])),
+                          sigma1=np.full(3, float(vals["lugre_sigma1"])))
+    except (ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"{path}: expected the reversal.json of hipsim identify --model lugre "
+                         f"(names and values with lugre_sigma0, lugre_sigma1): {e}") from None
+
+
 def run(args) -> int:
     import ident
     from ctrl.compare import format_comparison, load_identified, parameter_draws, run_comparison
@@ -101,9 +131,18 @@ def run(args) -> int:
         if done >= total:
             bar.close()
 
+    from ctrl.compare.variants import DEFAULT_VARIANTS
+
+    variants = tuple(DEFAULT_VARIANTS)
+    lugre = identified_lugre(args.params)
+    if args.friction == "lugre":  # the LuGre rig gets its own oracle (and the identified
+        variants += ("augmented-lugre-oracle",)  # LuGre observer when identify fitted one)
+        if lugre is not None:
+            variants += ("augmented-lugre",)
     result = run_comparison(identified, plant, profile, n_cycles=args.cycles, seed=args.seed,
                             design=design, sensor_cfg=SensorConfig.default(), cov_draws=draws,
-                            progress=progress)
+                            progress=progress, variants=variants,
+                            identified_lugre=lugre if args.friction == "lugre" else None)
     result = result._replace(config={
         **result.config, "identified_source": str(args.params),
         "true_params_source": str(args.true_params or "ctrl.rig.true_rig.default_true_params()"),

@@ -3,7 +3,7 @@
     hipsim identify DATASET --method wls [--method lm ...] --out RUN_DIR [--force]
                     [--derivatives butter|kalman] [--cutoff-hz auto|HZ] [--holdout-cycles 2]
                     [--no-validation-profile] [--model auto|smooth|stribeck|lugre]
-                    [--inverse-model default|stribeck]
+                    [--inverse-model default|stribeck|stribeck-nonlinear]
                     [--prior-rel-std R] [--min-screw-speed 10] [--reversal-guard-ms 0]
                     [--no-torque-gains]
 
@@ -62,10 +62,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "stribeck or lugre (then output error through the closed loop at the "
                         "reversals: needs the collection PD in the sidecar), auto (stribeck "
                         "when the sidecar records the collection PD, else smooth; default)")
-    p.add_argument("--inverse-model", choices=("default", "stribeck"), default="default",
-                   help="linear structure of the inverse-model stage (default %(default)s; "
-                        "stribeck adds the screw Stribeck excess at a fixed Stribeck "
-                        "velocity)")
+    p.add_argument("--inverse-model", choices=("default", "stribeck", "stribeck-nonlinear"),
+                   default="default",
+                   help="structure of the inverse-model stage (default %(default)s; stribeck "
+                        "adds the screw Stribeck excess at a fixed Stribeck velocity; "
+                        "stribeck-nonlinear also fits that velocity and the smooth-sign "
+                        "width: needs --method lm or adam, meant with --min-screw-speed 0)")
     p.add_argument("--prior-rel-std", type=float, default=None,
                    help="Gaussian prior on the base parameters, relative std (default none)")
     p.add_argument("--min-screw-speed", type=float, default=10.0,

@@ -121,9 +121,20 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
         draws, why = parameter_draws(record, c.uncertainty_samples, c.seed, params=identified)
         if why:
             say(f"      {why}")
+        from ctrl.compare.variants import DEFAULT_VARIANTS
+        from experiments.cli.cmd_compare import identified_lugre
+
+        variants = tuple(DEFAULT_VARIANTS)
+        lugre = identified_lugre(tmp / "identify" / "params.json")
+        if plant.friction_law == "lugre":  # the LuGre rig's own oracle, and the identified
+            variants += ("augmented-lugre-oracle",)  # observer when identify fitted LuGre
+            if lugre is not None:
+                variants += ("augmented-lugre",)
         result = run_comparison(identified, plant, control_profile, n_cycles=c.cycles,
                                 seed=c.seed, design=design, sensor_cfg=SensorConfig.default(),
-                                cov_draws=draws)
+                                cov_draws=draws, variants=variants,
+                                identified_lugre=lugre if plant.friction_law == "lugre"
+                                else None)
         write_comparison(result, tmp / "compare")
         comparison_text = format_comparison(result)
         head = headline(result)
@@ -202,6 +213,11 @@ def _identification_summary(run) -> dict:
                        "elapsed_s": float(fit.elapsed_s),
                        "nrms_fit": [float(x) for x in fit.residuals.nrms]}
     out["validation_nrms"] = _validation_nrms(run)
+    rr = run.reversal
+    if rr is not None:
+        from experiments.cli.reversal_report import reversal_json
+
+        out["reversal"] = reversal_json(rr)
     return out
 
 
@@ -225,7 +241,23 @@ def _report(cfg, summary, head, ident_run, comparison_text, design) -> str:
     lines += [f"- wall time: {t['total_s']:.1f} s (generate {t['generate_s']:.1f}, identify "
               f"{t['identify_s']:.1f}, export {t['export_s']:.1f}, compare {t['compare_s']:.1f})",
               ""]
+    rr = ident_run.reversal
+    if rr is not None and rr.validation:
+        v_inv = rr.validation.get("inverse model")
+        v_oe = rr.validation.get(rr.structure)
+        lines.insert(len(lines) - 1, (
+            f"- identification: {rr.structure} friction at the reversals by output error "
+            f"({rr.oe.message}); held-out torque simulated in closed loop: NRMS "
+            f"{100 * v_oe.nrms_total:.2f} % (smooth inverse model {100 * v_inv.nrms_total:.2f} "
+            f"%), within 50 ms of the reversals at most {100 * max(v_oe.nrms_reversal):.2f} %, "
+            f"largest reversal error {max(v_oe.reversal_max_pct):.1f} % of the peak torque "
+            f"(smooth: {max(v_inv.reversal_max_pct):.1f} %)"))
     lines += ["## Identification", ""]
+    if rr is not None and rr.oe is not None:
+        lines += [f"Friction structure `{rr.structure}`: the inverse model below (torques "
+                  "divided by the replayed gains), then output error at the reversals; "
+                  "`identify/report.md` has the table, `identify/reversals.png` and "
+                  "`identify/friction.png` the figures.", ""]
     for method, fit in ident_run.fits.items():
         lines += [f"### {method}", "", "```", fit.summary_table(), "```", ""]
     for method, sets in _validation_nrms(ident_run).items():

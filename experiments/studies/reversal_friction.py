@@ -92,8 +92,14 @@ def run_seed(seed: int, cycles: int, law: str = "stribeck", compare: bool = Fals
            "inverse_heldout_nrms": float(inv.validation[inv.methods[0]][0].nrms_total)}
     if compare:
         variants = ("plain-pd", "augmented-rigid", "augmented-friction", "augmented-oracle")
+        lugre = None
+        if law == "lugre":  # the identified observer and the LuGre rig's own oracle
+            from ctrl.control.friction_observer import lugre_model_of_plant
+
+            variants += ("augmented-lugre", "augmented-lugre-oracle")
+            lugre = lugre_model_of_plant(rr.plant)
         res = run_comparison(rr.params, plant, profile, n_cycles=3, seed=seed,
-                             variants=variants)
+                             variants=variants, identified_lugre=lugre)
         smooth = run_comparison(inv.fits[inv.methods[0]].params, plant, profile, n_cycles=3,
                                 seed=seed, variants=("augmented-friction",))
         out["tracking_rms"] = _rms_of(res)
@@ -155,7 +161,8 @@ def summarise(results: list[dict]) -> dict:
     if comp:
         names = list(comp[0])
         out["tracking_rms_deg"] = {n: float(np.mean([c[n] for c in comp])) for n in names}
-        o = out["tracking_rms_deg"]["augmented-oracle"]
+        o = out["tracking_rms_deg"].get("augmented-lugre-oracle",
+                                        out["tracking_rms_deg"]["augmented-oracle"])
         out["tracking_over_oracle"] = {n: v / o for n, v in out["tracking_rms_deg"].items()}
     return out
 
@@ -185,7 +192,7 @@ def _md(s: dict, args) -> str:
                      f"{v['reversal_error_max_pct_of_peak']:.2f} |")
     if "tracking_rms_deg" in s:
         lines += ["", "Tracking (controlled platform, 3 cycles, mean over the compared seeds):",
-                  "", "| variant | RMS error norm [deg] | / oracle |", "|---|---|---|"]
+                  "", "| variant | RMS error norm [deg] | / the rig's oracle |", "|---|---|---|"]
         for n, v in s["tracking_rms_deg"].items():
             lines.append(f"| {n} | {v:.3e} | {s['tracking_over_oracle'][n]:.2f} |")
     lines += ["", f"Output error: {s['oe_converged']}/{s['n_seeds']} converged, at most "

@@ -221,29 +221,34 @@ def full_spec(nonlinear: tuple[Entry, ...] = ()) -> IdentSpec:
     return IdentSpec(linear=FULL_LINEAR, nonlinear=nonlinear)
 
 
-MODELS = ("default", "stribeck")
-"""Named fitted structures (:func:`model_spec`): ``default`` (MODEL.md: inertia, eq. 16,
-screw Coulomb + viscous) and ``stribeck`` (the same plus the screw Stribeck excess at the
-nominal Stribeck velocity)."""
+MODELS = ("default", "stribeck", "stribeck-nonlinear")
+"""Named fitted structures of the inverse model (:func:`model_spec`): ``default`` (MODEL.md:
+inertia, eq. 16, screw Coulomb + viscous), ``stribeck`` (the same plus the screw Stribeck
+excess at the nominal Stribeck velocity) and ``stribeck-nonlinear`` (``stribeck`` with the
+smooth-sign width and the Stribeck velocity fitted too: iterative methods only, meant for
+all samples, reversals included; docs/identification.md explains why its estimates are
+biased there and what ``ctrl.sysid`` does instead)."""
 
 
 def model_spec(name: str = "default") -> IdentSpec:
     """The :class:`IdentSpec` of a named structure from :data:`MODELS`.
 
     Args:
-        name: "default" or "stribeck".
+        name: a name from :data:`MODELS`.
 
     Returns:
-        :class:`IdentSpec` (linear entries only).
+        :class:`IdentSpec`.
 
     Raises:
         ValueError: unknown name (the message lists :data:`MODELS`).
     """
     if name == "default":
         return default_spec()
-    if name == "stribeck":
+    if name in ("stribeck", "stribeck-nonlinear"):
+        nl = ((("screw_width", ()), ("screw_stribeck_velocity", ()))
+              if name == "stribeck-nonlinear" else ())
         return IdentSpec(linear=DEFAULT_LINEAR + tuple(("screw_stribeck", (i,))
-                                                       for i in range(3)))
+                                                       for i in range(3)), nonlinear=nl)
     raise ValueError(f"model: expected one of {MODELS}, got {name!r}")
 
 

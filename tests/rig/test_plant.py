@@ -301,3 +301,40 @@ def test_true_params_differ_from_paper():
     assert float(pt.slider_mass) == pytest.approx(1.05 * float(p0.slider_mass), rel=1e-15)
     assert np.all(np.asarray(pt.screw_coulomb) > 0.1) and np.all(np.asarray(pt.screw_coulomb)
                                                                   < 0.4)
+
+
+def test_static_params_is_the_plants_static_law():
+    """The static oracle's parameters give the plant's own friction torque: for the stribeck
+    law exactly model_params' torque (same sharp widths, same levels); for the lugre law, at
+    steady sliding, the bristles' steady-state force equals the Stribeck curve with that
+    width (to 1e-9 N m at |v| >= 3 rad/s = 12 widths, where tanh(v / w) = 1 - 1e-10)."""
+    import jax.numpy as jnp
+
+    import ident
+    from ctrl.rig.plant import model_params, static_params
+    from ctrl.rig.true_rig import default_plant_config
+    from ident.model import friction as fr
+
+    prof = ident.iso14242_walking()
+    t = prof.sample(200)
+    q, qd, qdd = prof.angles(t)
+    load = prof(t)[3]
+    cfg = default_plant_config()
+    a = ident.model.regressor.predict_torque(static_params(cfg), q, qd, qdd, load)
+    b = ident.model.regressor.predict_torque(model_params(cfg), q, qd, qdd, load)
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert float(static_params(cfg).screw_width) == float(cfg.sign_width) != float(
+        cfg.params.screw_width)
+    lcfg = default_plant_config(friction_law="lugre")
+    p = static_params(lcfg)
+    v = jnp.concatenate([jnp.linspace(-40.0, -3.0, 50), jnp.linspace(3.0, 40.0, 50)])
+    for i in range(3):
+        lp = fr.LuGreParams(sigma0=lcfg.lugre_sigma0[i], sigma1=lcfg.lugre_sigma1[i],
+                            fc=p.screw_coulomb[i], fs=p.screw_coulomb[i] + p.screw_stribeck[i],
+                            vs=p.screw_stribeck_velocity, b=p.screw_viscous[i])
+        g = lp.fc + (lp.fs - lp.fc) * jnp.exp(-((v / lp.vs) ** 2))
+        z_ss = jnp.sign(v) * g / lp.sigma0
+        f_ss = fr.lugre_force(z_ss, v, lp)
+        f_st = fr.stribeck(v, p.screw_coulomb[i], p.screw_stribeck[i],
+                           p.screw_stribeck_velocity, p.screw_viscous[i], p.screw_width)
+        np.testing.assert_allclose(np.asarray(f_ss), np.asarray(f_st), atol=1e-9)

@@ -44,7 +44,7 @@ def test_structure_names_and_fields_are_checked():
     with pytest.raises(ValueError, match="friction_law"):
         oe.OEStructure("x", "stribeck", ("screw_width",))
     st = oe.OE_STRUCTURES["stribeck"].without(["screw_width"])
-    assert "screw_width" not in st.fitted and len(st.fitted) == 7
+    assert "screw_width" not in st.fitted and len(st.fitted) == 4
     assert STRUCTURES == ("smooth", "stribeck", "lugre")
 
 

@@ -1,0 +1,85 @@
+"""hipsim identify --model stribeck|auto|smooth: the output-error stage from the command line."""
+
+import json
+
+import numpy as np
+import pytest
+
+import ident
+from ctrl.rig.generate import generate_log
+from ctrl.rig.sensors import SensorConfig
+from ctrl.rig.true_rig import default_plant_config
+from experiments.cli import main
+from ident.logs.runlog import write_log
+
+
+@pytest.fixture(scope="module")
+def rig_dir(tmp_path_factory):
+    """5 ISO cycles of the default simulated rig (seed 2), as ``hipsim generate`` writes."""
+    d = tmp_path_factory.mktemp("rig")
+    log = generate_log(default_plant_config(), SensorConfig.default(), ident.iso14242_walking(),
+                       5, 2)
+    write_log(log, d / "log.csv")
+    return d
+
+
+@pytest.mark.slow
+def test_identify_auto_runs_output_error_and_writes_its_report(rig_dir, tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = main(["identify", str(rig_dir), "--out", str(out), "--no-validation-profile",
+               "--no-progress"])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "output error (stribeck)" in text and "held-out simulation" in text
+    for name in ("params.json", "report.md", "reversals.png", "friction.png", "reversal.json"):
+        assert (out / name).is_file(), name
+    rev = json.loads((out / "reversal.json").read_text())
+    assert rev["structure"] == "stribeck"
+    vals = dict(zip(rev["names"], rev["values"], strict=True))
+    # 3 fitting cycles of the default rig: the Stribeck excess (0.06 N m), its velocity
+    # (5 rad/s) and the width (0.25 rad/s) come back within 3 % (the 20-cycle study: < 1 %)
+    for i in range(3):
+        assert vals[f"screw_stribeck[{i}]"] == pytest.approx(0.06, rel=0.03)
+    assert vals["screw_stribeck_velocity"] == pytest.approx(5.0, rel=0.03)
+    assert vals["screw_width"] == pytest.approx(0.25, rel=0.03)
+    # params.json carries them: compare uses the output-error model
+    p = ident.load_params(out / "params.json")
+    np.testing.assert_allclose(np.asarray(p.screw_stribeck),
+                               [vals[f"screw_stribeck[{i}]"] for i in range(3)], rtol=1e-12)
+    report = (out / "report.md").read_text()
+    assert "Friction at the reversals" in report
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["structure"] == "stribeck"
+
+
+@pytest.mark.slow
+def test_identify_smooth_keeps_the_inverse_model_alone(rig_dir, tmp_path):
+    out = tmp_path / "run"
+    assert main(["identify", str(rig_dir), "--model", "smooth", "--out", str(out),
+                 "--no-validation-profile", "--no-progress"]) == 0
+    assert not (out / "reversal.json").exists()
+    assert float(np.max(np.asarray(ident.load_params(out / "params.json").screw_stribeck))) == 0
+
+
+def test_stribeck_needs_the_collection_pd(tmp_path, capsys):
+    """A log whose sidecar does not record its controller cannot be replayed: exit 2 with
+    the file and the key, nothing written."""
+    prof = ident.iso14242_walking()
+    t = np.arange(600) / 1000.0
+    q, _, _, load = (np.asarray(v) for v in prof(t))
+    from ident.logs.runlog import RunLog, make_meta
+    from ident.workflow.signal import profile_screw_angles
+
+    theta = profile_screw_angles(ident.default_params(), prof, t)[0]
+    log = RunLog(t=t, theta=theta, tau=np.zeros((600, 3)) + 0.1, load=load,
+                 attitude=np.stack([q, q], axis=1), ref_q=q, ref_load=load,
+                 meta=make_meta("iso14242-walking", 1.0, source="rig", torque_timing="period",
+                                load_timing="instant"))
+    write_log(log, tmp_path / "log.csv")
+    rc = main(["identify", str(tmp_path / "log.csv"), "--model", "stribeck", "--out",
+               str(tmp_path / "run"), "--holdout-cycles", "0", "--no-validation-profile",
+               "--no-progress", "--cutoff-hz", "100"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "log.csv" in err and "extra.collector" in err
+    assert not (tmp_path / "run").exists()
