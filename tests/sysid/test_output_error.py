@@ -190,3 +190,32 @@ def test_identify_reversals_refuses_an_unknown_structure_and_a_log_without_the_p
     del meta["extra"]["collector"]
     with pytest.raises(ValueError, match="no 'extra.collector'"):
         identify_reversals(dataclasses.replace(log, meta=meta), structure="stribeck")
+
+
+def test_reference_rates_from_the_profile_or_sixth_order_differences():
+    """The PD replay needs the reference rates, which logs do not hold: exact from a named
+    built-in profile, else sixth-order differences, whose error on the ISO reference at 1 kHz
+    is ~1e-11 rad/s (second-order ones: 7e-5 rad/s, enough to bias the Stribeck fit)."""
+    from ident.logs.runlog import RunLog, make_meta
+
+    prof = ident.iso14242_walking()
+    t = np.arange(1500) / 1000.0
+    q, qd, _, load = (np.asarray(v) for v in prof(t))
+    meta = make_meta("iso14242-walking", 1.0, source="synthetic", torque_timing="period",
+                     load_timing="period")
+    log = RunLog(t=t, theta=np.zeros((1500, 3)), tau=np.zeros((1500, 3)), load=load,
+                 attitude=np.stack([q, q], axis=1), ref_q=q, ref_load=load, meta=meta)
+    got, how = oe.reference_rates(log)
+    assert how == "profile"
+    np.testing.assert_array_equal(got, qd)
+    other = dataclasses.replace(log, meta={**meta, "profile": {"name": "lab-cycle",
+                                                               "period_s": 1.0}})
+    got, how = oe.reference_rates(other)
+    assert how == "differences"
+    np.testing.assert_allclose(got[3:-3], qd[3:-3], atol=1e-8)
+    # the three samples at each end fall back to second-order one-sided differences (no
+    # window starts there: SETTLE = 20)
+    np.testing.assert_allclose(got, qd, atol=1e-4)
+    # a logged reference that is not the named profile's (another phase) is differenced
+    shifted = dataclasses.replace(log, ref_q=np.roll(q, 7, axis=0))
+    assert oe.reference_rates(shifted)[1] == "differences"
