@@ -827,7 +827,7 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
                      *, info: CollectorInfo | None = None, prior: dict | None = None,
                      start: dict | None = None, cutoff_hz: float = 200.0,
                      pre_s: float = 0.02, post_s: float | None = None, max_steps: int = 30,
-                     xtol: float = 1e-6, ftol: float = 1e-10,
+                     xtol: float = 1e-8, ftol: float = 1e-13,
                      fisher_limit: float = IDENTIFIABLE_REL_STD,
                      jacobian: str = "exact", data: OEData | None = None,
                      nuisance: Nuisance | None = None, source: str = "log") -> OEFit:
@@ -892,15 +892,17 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
     if bad:
         raise ValueError(f"fit_output_error: start values must be > 0 (the fit works on their "
                          f"logarithms), got {bad}")
-    # weights: 1 / RMS command residual per screw at the start values (fixed for the fit)
-    p0, pl0 = _set(params, plant, names, jnp.asarray([start_all[n] for n in names]))
+    # weights: 1 / RMS of each screw's replayed command in the windows, a property of the
+    # data alone (weights from the residual at the start values made the objective, and
+    # with it the optimum, depend on the start: 25 starts ended up to 1.1 std apart)
     m = np.asarray(data.mask)[..., None]
 
     def rms_of(p, pl):
         sim = np.asarray(_rollout_jit(structure, _info_key(info), p, pl, data))
         return np.sqrt(np.sum(((sim - np.asarray(data.u)) ** 2) * m, axis=(0, 1)) / m.sum())
 
-    data = data._replace(sqrt_w=jnp.asarray(1.0 / np.maximum(rms_of(p0, pl0), 1e-9)))
+    u_rms = np.sqrt(np.sum(np.asarray(data.u) ** 2 * m, axis=(0, 1)) / m.sum())
+    data = data._replace(sqrt_w=jnp.asarray(1.0 / np.maximum(u_rms, 1e-9)))
     key = _info_key(info)
     struct, held = structure, ()
     rel_cr_all = np.full(len(names), np.nan)

@@ -43,8 +43,16 @@ def _truth(plant) -> dict:
         out[f"screw_stribeck[{i}]"] = float(p.screw_stribeck[i])
     out["screw_stribeck_velocity"] = float(p.screw_stribeck_velocity)
     out["screw_width"] = float(plant.sign_width)
-    out["lugre_sigma0"] = float(plant.lugre_sigma0[0])
-    out["lugre_sigma1"] = float(plant.lugre_sigma1[0])
+    # LuGre: the fitted model lumps the sliders' (sharp, static) Coulomb torque into the
+    # bristle levels, so its fc is (screw + slider) / screw = 1.077 times the plant's LuGre
+    # fc; the same presliding deflection fc / sigma0 then needs sigma0 (and sigma1) scaled
+    # by that ratio: that is the truth of the lumped structure (the plant's own sigma0,
+    # sigma1 are kept as *_plant)
+    ratio = float(np.mean([(p.screw_coulomb[i] + c * p.slider_coulomb[i]) / p.screw_coulomb[i]
+                           for i in range(3)]))
+    for k in ("lugre_sigma0", "lugre_sigma1"):
+        out[k + "_plant"] = float(getattr(plant, k)[0])
+        out[k] = ratio * out[k + "_plant"]
     return out
 
 
@@ -116,12 +124,14 @@ def _rms_of(res) -> dict:
     return {v: float(res.metrics[v].rms_norm_deg[PLATFORM]) for v in res.variants}
 
 
-def summarise(results: list[dict]) -> dict:
-    """Bias, spread and 95 % coverage per parameter; validation and tracking statistics."""
+def summarise(results: list[dict], truth: dict | None = None) -> dict:
+    """Bias, spread and 95 % coverage per parameter; validation and tracking statistics.
+
+    ``truth``: name -> true value (default: the values recorded with each seed)."""
     out = {"n_seeds": len(results), "parameters": [], "inverse": []}
     for j, first in enumerate(results[0]["rows"]):
         rs = [r["rows"][j] for r in results]
-        t = first["truth"]
+        t = first["truth"] if truth is None else truth[first["name"]]
         fitted = [r for r in rs if not r["held"]]
         err = np.array([100 * (r["estimate"] - t) / abs(t) for r in fitted])
         inside = [abs(r["estimate"] - t) <= 1.96 * r["std"] for r in fitted]
@@ -190,6 +200,13 @@ def _md(s: dict, args) -> str:
         lines.append(f"| {k} | {v['nrms_total_mean_pct']:.2f} | {v['nrms_total_max_pct']:.2f} "
                      f"| {v['nrms_reversal_max_pct']:.2f} | "
                      f"{v['reversal_error_max_pct_of_peak']:.2f} |")
+    if "lugre_plant_values" in s:
+        lines += ["", "LuGre truth: the fitted model lumps the sliders' Coulomb torque into "
+                  "the bristle levels (fc 7.7 % above the plant's screw-only LuGre fc), so "
+                  "the same presliding deflection fc / sigma0 needs sigma0 and sigma1 scaled "
+                  "by that ratio; the table's truth is the scaled value, the plant's own is "
+                  + ", ".join(f"{k} {v:g}" for k, v in s["lugre_plant_values"].items())
+                  + "."]
     if "tracking_rms_deg" in s:
         lines += ["", "Tracking (controlled platform, 3 cycles, mean over the compared seeds):",
                   "", "| variant | RMS error norm [deg] | / the rig's oracle |", "|---|---|---|"]
@@ -244,8 +261,14 @@ def main(argv=None) -> int:
         print(f"seed {s}: OE {r['oe_iterations']} Jacobians {r['oe_s']:.1f} s, held-out "
               f"NRMS {100 * r['validation'][list(r['validation'])[-1]]['nrms_total']:.2f} % "
               f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+    from ctrl.rig.true_rig import default_plant_config
+
     results = [done[s] for s in range(args.seeds)]
-    summ = summarise(results)
+    truth = _truth(default_plant_config(friction_law=args.law))
+    summ = summarise(results, truth)
+    if args.law == "lugre":
+        summ["lugre_plant_values"] = {k: truth[k + "_plant"] for k in ("lugre_sigma0",
+                                                                       "lugre_sigma1")}
     md = _md(summ, args)
     atomic_write_text(args.out / "summary.json", json.dumps(summ, indent=2) + "\n",
                       overwrite=True)
