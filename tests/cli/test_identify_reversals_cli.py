@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import ident
+from ctrl.compare import load_identified
 from ctrl.rig.generate import generate_log
 from ctrl.rig.sensors import SensorConfig
 from ctrl.rig.true_rig import default_plant_config
@@ -43,7 +44,7 @@ def test_identify_auto_runs_output_error_and_writes_its_report(rig_dir, tmp_path
     assert vals["screw_stribeck_velocity"] == pytest.approx(5.0, rel=0.03)
     assert vals["screw_width"] == pytest.approx(0.25, rel=0.03)
     # params.json carries them: compare uses the output-error model
-    p = ident.load_params(out / "params.json")
+    p, _ = load_identified(out / "params.json")
     np.testing.assert_allclose(np.asarray(p.screw_stribeck),
                                [vals[f"screw_stribeck[{i}]"] for i in range(3)], rtol=1e-12)
     report = (out / "report.md").read_text()
@@ -58,7 +59,8 @@ def test_identify_smooth_keeps_the_inverse_model_alone(rig_dir, tmp_path):
     assert main(["identify", str(rig_dir), "--model", "smooth", "--out", str(out),
                  "--no-validation-profile", "--no-progress"]) == 0
     assert not (out / "reversal.json").exists()
-    assert float(np.max(np.asarray(ident.load_params(out / "params.json").screw_stribeck))) == 0
+    p, _ = load_identified(out / "params.json")
+    assert float(np.max(np.asarray(p.screw_stribeck))) == 0
 
 
 def test_stribeck_needs_the_collection_pd(tmp_path, capsys):
