@@ -254,11 +254,14 @@ def test_missing_lugre_inputs_are_named(true_params, lugre_plant, design, iso):
 @pytest.mark.slow
 def test_lugre_oracle_beats_the_static_oracle_on_the_lugre_rig(true_params, lugre_plant,
                                                                design, iso):
+    from ctrl.rig.plant import static_params
+
     variants = ("plain-pd", "augmented-friction", "augmented-oracle", "augmented-lugre-oracle")
-    res = run_comparison(true_params, lugre_plant, iso, n_cycles=2, seed=0, design=design,
-                         variants=variants)
+    res = run_comparison(static_params(lugre_plant), lugre_plant, iso, n_cycles=2, seed=0,
+                         design=design, variants=variants)
     rms = {v: float(res.metrics[v].rms_norm_deg[PLATFORM]) for v in variants}
-    # identified = true: (b) and (c) are one controller (two lanes of the bank: rounding)
+    # identified = the plant's static law (what the static oracle feeds forward): (b) and
+    # (c) are one controller (two lanes of the bank: rounding)
     assert rms["augmented-friction"] == pytest.approx(rms["augmented-oracle"], rel=1e-9)
     # the static oracle misses the presliding (bristle) torque at every screw reversal,
     # sigma1 dz/dt up to sigma1 |v| and the lag of the bristle deflection, which the
