@@ -818,8 +818,18 @@ def _covariance(J, r, vals, data: OEData, n_prior_rows: int):
     prior_part = Jpr.T @ Jpr
     H = Jd.T @ Jd / s2 + prior_part
     Hinv = np.linalg.pinv(H)
+    # a direction the data do not see (a zero or dependent column) has an infinite bound;
+    # pinv would report it as zero variance: mark every parameter that has weight in it
+    Js = np.vstack([Jd / math.sqrt(max(s2, 1e-300)), Jpr]) * vals[None, :]
+    _, sv, vt = np.linalg.svd(Js, full_matrices=False)
+    null = sv <= 1e-10 * max(sv[0], 1e-300)
+    bad = np.any(np.abs(vt[null]) > 1e-6, axis=0) if null.any() else np.zeros(K, bool)
     g = np.einsum("mkp,mk->mp", Jd.reshape(M, -1, K), rd.reshape(M, -1)) / s2
     cov_rob = Hinv @ (g.T @ g + prior_part) @ Hinv
+    if bad.any():
+        Hinv, cov_rob = Hinv.copy(), cov_rob.copy()
+        Hinv[bad, bad] = np.inf
+        cov_rob[bad, bad] = np.inf
     return Hinv, cov_rob
 
 
@@ -922,6 +932,10 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
         if diverged:
             u = np.zeros(len(fitted))
         vals = scale * np.exp(u)
+        if diverged or not (np.all(np.isfinite(J)) and np.all(np.isfinite(r))):
+            nan = np.full((len(fitted), len(fitted)), np.nan)
+            cov_cr, cov_rob = nan, nan
+            break
         cov_cr, cov_rob = _covariance(J, r, vals, data, len(fitted))
         rel = np.sqrt(np.maximum(np.diag(cov_cr), 0.0)) / np.abs(vals)
         if first:
@@ -932,7 +946,8 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
                 held, struct = weak, struct.without(weak)
                 continue
         break
-    if nuisance is not None and len(nuisance.index) and not diverged:
+    if nuisance is not None and len(nuisance.index) and not diverged and np.all(
+            np.isfinite(cov_rob)):
         Jn = np.asarray(_nuisance_jac(struct, key, nuisance.spec, tuple(nuisance.index),
                                       jnp.asarray(u), a))
         Jv = J / vals[None, :]
@@ -942,7 +957,8 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
     std = np.full(len(names), np.nan)
     for k, n in enumerate(struct.fitted):
         values[names.index(n)] = vals[k]
-        std[names.index(n)] = math.sqrt(max(cov_rob[k, k], 0.0))
+        std[names.index(n)] = math.sqrt(max(cov_rob[k, k], 0.0)) if np.isfinite(
+            cov_rob[k, k]) else math.nan
     p_fit, pl_fit = _set(params, plant, names, jnp.asarray(values))
     rms = rms_of(p_fit, pl_fit)
     if diverged:
