@@ -24,7 +24,9 @@ SHIPPED = "datasets/synthetic/iso14242-walking-seed0/log.csv"
 
 @pytest.mark.slow
 def test_library_defaults_give_the_cli_defaults_estimates(tmp_path):
-    """``ident.identify_log(log)`` and ``hipsim identify log`` with defaults: the same fit.
+    """``ident.identify_log(log)`` and ``hipsim identify log --model smooth`` (the inverse
+    model alone; the CLI's default ``auto`` adds output error at the reversals, which is
+    ``ctrl.identify_reversals``): the same fit.
 
     Both run the same float64 operations on the same inputs in one process (the CLI's extra
     simulated validation run only adds a validation set), so the estimates agree bit for bit;
@@ -36,7 +38,8 @@ def test_library_defaults_give_the_cli_defaults_estimates(tmp_path):
     fit = run.fits["wls"]
     assert fit.code == ident.IdentCode.SUCCESS, fit.message  # the defaults give a physical fit
     out = tmp_path / "run"
-    assert main(["identify", SHIPPED, "--out", str(out), "--no-progress"]) == 0
+    assert main(["identify", SHIPPED, "--model", "smooth", "--out", str(out),
+                 "--no-progress"]) == 0
     params, rec = ident.load_fit(out / "params.json")
     assert rec.method == "wls" and rec.names == fit.names
     np.testing.assert_array_equal([r["value"] for r in rec.identified], fit.theta)
