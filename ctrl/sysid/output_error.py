@@ -64,6 +64,7 @@ __all__ = [
     "OE_STRUCTURES",
     "OEData",
     "parameter_value",
+    "reversal_samples",
     "reversal_windows",
     "LogSignals",
     "replay_log",
@@ -294,6 +295,12 @@ class OEData(NamedTuple):
         return int(3 * np.sum(np.asarray(self.mask)))
 
 
+def reversal_samples(speed) -> np.ndarray:
+    """Sample indices k where a screw's speed (N,) changes sign between k - 1 and k."""
+    s = np.signbit(np.asarray(speed))
+    return np.nonzero(s[1:] != s[:-1])[0] + 1
+
+
 def reversal_windows(screw_speed, fs: float, pre_s: float = 0.02,
                      post_s: float | None = None, edge_speed: float = 15.0):
     """Non-overlapping windows, one around each screw reversal (overlapping ones merged).
@@ -324,8 +331,7 @@ def reversal_windows(screw_speed, fs: float, pre_s: float = 0.02,
     if post_s is None:
         dwell = [0]
         for i in range(3):
-            s = np.signbit(v[:, i])
-            for k in np.nonzero(s[1:] != s[:-1])[0] + 1:
+            for k in reversal_samples(v[:, i]):
                 fast = np.nonzero(np.abs(v[k:, i]) >= edge_speed)[0]
                 if fast.size:
                     dwell.append(int(fast[0]))
@@ -336,8 +342,7 @@ def reversal_windows(screw_speed, fs: float, pre_s: float = 0.02,
                          f"got {pre_s} s, {post_s} s at {fs} Hz")
     events = []
     for i in range(3):
-        s = np.signbit(v[:, i])
-        for k in np.nonzero(s[1:] != s[:-1])[0] + 1:
+        for k in reversal_samples(v[:, i]):
             if pre + SETTLE <= k < len(v) - post:
                 events.append((int(k), i))
     if not events:
@@ -371,8 +376,8 @@ def reversal_windows(screw_speed, fs: float, pre_s: float = 0.02,
     return np.asarray(starts, dtype=np.int64), np.asarray(lengths, dtype=np.int64)
 
 
-@partial(jax.jit, static_argnames=("delay",))
-def _replay(kp, kd, alpha, dt, theta, th_ref, thd_ref, delay):
+@jax.jit
+def _replay(kp, kd, alpha, dt, theta, th_ref, thd_ref):
     """The collection PD over a logged run: commands u (N, 3) and the PD state before each
     sample, (theta_prev (N, 3), vel (N, 3))."""
     init = CollectState(theta_prev=theta[0], vel=thd_ref[0])
@@ -482,7 +487,7 @@ def replay_log(log, params: Params, info: CollectorInfo, *, cutoff_hz: float = 2
     ref_qd, _how = reference_rates(log, source)
     th_ref, thd_ref = jax.vmap(lambda a, b: screw_state(params, a, b))(ref_q, ref_qd)
     u, tp, vel = _replay(jnp.asarray(info.kp), jnp.asarray(info.kd), info.alpha, info.dt,
-                         jnp.asarray(theta), th_ref, thd_ref, d)
+                         jnp.asarray(theta), th_ref, thd_ref)
     u = np.clip(np.asarray(u), -info.torque_limit, info.torque_limit)
     tau = np.asarray(log.tau, dtype=np.float64)
     tm, um = tau[SETTLE + d:], u[SETTLE:n - d]

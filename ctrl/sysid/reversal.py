@@ -38,6 +38,7 @@ from ctrl.sysid.output_error import (
     collector_info,
     fit_output_error,
     replay_log,
+    reversal_samples,
     rollout_compiled,
     windows_of,
 )
@@ -110,8 +111,7 @@ def _reversal_mask(speed, fs, half_s):
     mask = np.zeros(v.shape, dtype=bool)
     h = int(round(half_s * fs))
     for i in range(3):
-        s = np.signbit(v[:, i])
-        for k in np.nonzero(s[1:] != s[:-1])[0] + 1:
+        for k in reversal_samples(v[:, i]):
             mask[max(0, k - h):k + h + 1, i] = True
     return mask
 

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 import ident
+from ctrl.sysid.reversal import SimValidation
 from experiments.cli.reversal_report import (
     SCHEMA,
     plot_friction_curve,
@@ -30,17 +31,7 @@ NAMES = ("screw_coulomb[0]", "screw_coulomb[1]", "screw_coulomb[2]", "screw_stri
 HELD = ("screw_width",)
 
 
-class FakeSim(NamedTuple):
-    name: str
-    t: np.ndarray
-    measured: np.ndarray
-    simulated: np.ndarray
-    screw_speed: np.ndarray
-    nrms_total: float
-    nrms: np.ndarray
-    nrms_reversal: np.ndarray
-    reversal_max_pct: np.ndarray
-    n_samples: int
+FakeSim = SimValidation  # the real validation record: only the ReversalRun is faked
 
 
 class FakeOE(NamedTuple):
