@@ -20,12 +20,15 @@ ALLOWED = {
     "ident.logs": {"ident.core"},
     "ident.fit": {"ident.core", "ident.model"},
     "ident.workflow": {"ident.core", "ident.model", "ident.logs", "ident.fit"},
+    "ident.design": {"ident.core", "ident.model", "ident.fit"},
+    "ident.track": {"ident.core", "ident.model", "ident.logs", "ident.fit", "ident.workflow"},
     "ctrl.rig": {"ident"},
-    "ctrl.control": {"ident", "ctrl.rig"},
+    "ctrl.control": {"ident", "ctrl.rig"},  # ident includes ident.track (online estimates)
     "ctrl.compare": {"ident", "ctrl.rig", "ctrl.control"},
     "ctrl.sysid": {"ident", "ctrl.rig"},
-    "experiments.cli": {"ident", "ctrl"},
-    "experiments.studies": {"ident", "ctrl", "experiments.cli"},
+    "experiments.sweep": {"ident", "ctrl"},
+    "experiments.cli": {"ident", "ctrl", "experiments.sweep"},
+    "experiments.studies": {"ident", "ctrl", "experiments.cli", "experiments.sweep"},
 }
 FACADES = {"ident": {"ident"}, "ctrl": {"ident", "ctrl"}, "experiments": {"experiments"}}
 

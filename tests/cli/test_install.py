@@ -34,3 +34,15 @@ def test_package_data_lists_the_csv_files():
     missing = [f for f in files if not any(fnmatch.fnmatch(f, g) for g in globs)
                and not f.startswith("__pycache__")]
     assert not missing, f"files in datasets/ not covered by package-data {globs}: {missing}"
+
+
+def test_every_package_is_declared():
+    """A package missing from ``[tool.setuptools] packages`` works in the editable install and
+    is absent from a wheel; list every folder with an ``__init__.py``."""
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    declared = set(cfg["tool"]["setuptools"]["packages"]) - {"hipsim_datasets"}
+    found = {".".join(p.parent.relative_to(ROOT).parts)
+             for top in ("ident", "ctrl", "experiments")
+             for p in (ROOT / top).rglob("__init__.py")}
+    assert found == declared, f"undeclared: {sorted(found - declared)}, "\
+                              f"declared but absent: {sorted(declared - found)}"
