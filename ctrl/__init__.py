@@ -22,6 +22,8 @@ from ctrl.compare.summary import headline as headline
 from ctrl.compare.variants import DEFAULT_VARIANTS as DEFAULT_VARIANTS
 from ctrl.compare.variants import TARGETS as TARGETS
 from ctrl.compare.variants import VARIANTS as VARIANTS
+from ctrl.control.adaptive import augmented_adaptive as augmented_adaptive
+from ctrl.control.adaptive import augmented_drift_oracle as augmented_drift_oracle
 from ctrl.control.controllers import augmented_friction as augmented_friction
 from ctrl.control.controllers import augmented_oracle as augmented_oracle
 from ctrl.control.controllers import augmented_pd as augmented_pd
@@ -38,6 +40,9 @@ from ctrl.rig.closed_loop import SimResult as SimResult
 from ctrl.rig.closed_loop import simulate as simulate
 from ctrl.rig.closed_loop import simulate_batch as simulate_batch
 from ctrl.rig.closed_loop import to_runlog as to_runlog
+from ctrl.rig.drift import DriftConfig as DriftConfig
+from ctrl.rig.drift import drift_preset as drift_preset
+from ctrl.rig.generate import check_profile_workspace as check_profile_workspace
 from ctrl.rig.generate import generate_log as generate_log
 from ctrl.rig.plant import PlantConfig as PlantConfig
 from ctrl.rig.sensors import SensorConfig as SensorConfig

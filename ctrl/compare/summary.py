@@ -68,10 +68,17 @@ def headline(result: ComparisonResult) -> dict:
             continue
         r = ratios[name] = rms[a] / rms[b]
         goal = TARGETS[name]
-        ok = met[name] = r <= goal if name == "identified_over_oracle" else r >= goal
-        rel = "<=" if name == "identified_over_oracle" else ">="
-        verdict = "met" if ok else f"MISSED by a factor {max(r / goal, goal / r):.3g}"
-        say.append(f"{a} / {b} = {r:.3g} (target {rel} {goal:g}): {verdict}")
+        if name == "identified_over_oracle":
+            ok = met[name] = r <= goal
+            verdict = "goal met" if ok else f"short of the goal ({r / goal:.3g} times over it)"
+            say.append(f"{a}'s RMS attitude error is {r:.3f} times {b}'s ({rms[a]:.3g} deg "
+                       f"against {rms[b]:.3g} deg; goal: at most {goal:g} times): {verdict}")
+        else:
+            ok = met[name] = r >= goal
+            verdict = "goal met" if ok else f"short of the goal ({goal / r:.3g} times too little)"
+            say.append(f"{b} tracks {r:.3g} times better than {a} (RMS attitude error "
+                       f"{rms[b]:.3g} deg against {rms[a]:.3g} deg; goal: at least {goal:g} "
+                       f"times): {verdict}")
     out = {"rms_deg": rms, "ratios": ratios, "targets": dict(TARGETS), "met": met}
     if {"plain-pd", IDENTIFIED, "augmented-oracle"} <= set(rms):
         gap = rms["plain-pd"] - rms["augmented-oracle"]
@@ -80,7 +87,8 @@ def headline(result: ComparisonResult) -> dict:
         mm = result.mismatch
         oracle, kp = rms["augmented-oracle"], np.mean(result.config["design"]["kp_Nm_per_rad"])
         say.append(
-            f"why: (b) exceeds the oracle by {rms[IDENTIFIED] - oracle:.3g} deg RMS. The "
+            f"why: {IDENTIFIED} exceeds augmented-oracle by {rms[IDENTIFIED] - oracle:.3g} deg "
+            f"RMS. The "
             f"identified model's torque differs from the true parameters' by RMS "
             f"{_mnm(mm['tau_rms'])} mN m (max {_mnm(mm['tau_max'])}) along the reference; "
             f"through the PD (K_p {kp:.3g} N m/rad) that alone predicts "
@@ -89,14 +97,16 @@ def headline(result: ComparisonResult) -> dict:
             f"{oracle:.3g} deg is the floor of the sampled loop (a torque held over each period "
             f"after a one-sample delay cannot follow friction that changes within a period: "
             f"the Coulomb flip at screw reversals, the eq. 16 moment turning with omega), so "
-            f"the target leaves at most {0.2 * oracle:.2g} deg to model error, "
+            f"the goal leaves at most {0.2 * oracle:.2g} deg to model error, "
             f"{mm['predicted_rms_deg'] / (0.2 * oracle):.3g} times less than the mismatch above "
-            f"gives: out of reach for a fitted model without the plant's friction terms. (b) "
-            f"closes {100 * out['oracle_gap_closed']:.2f} % of the plain-PD-to-oracle gap.")
+            f"gives: out of reach for a fitted model without the plant's friction terms. "
+            f"{IDENTIFIED} closes {100 * out['oracle_gap_closed']:.2f} % of the gap from "
+            "plain-pd to augmented-oracle.")
     u = result.uncertainty
     if u is not None and u.summary:
         s = u.summary
-        say.append(f"uncertainty: (b) over {int((~u.failed).sum())} draws: RMS error "
+        say.append(f"uncertainty: {IDENTIFIED} over {int((~u.failed).sum())} parameter draws "
+                   f"from the identification's covariance: RMS attitude error "
                    f"{s['mean']:.3g} +- {s['std']:.2g} deg, 95 % range [{s['p2.5']:.3g}, "
                    f"{s['p97.5']:.3g}] deg" + (f"; {int(u.failed.sum())} draws went "
                                                "non-finite" if u.failed.any() else ""))

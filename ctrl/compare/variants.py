@@ -12,6 +12,7 @@ from collections.abc import Callable
 from typing import Any
 
 from ctrl.control import controllers as C
+from ctrl.control.adaptive import augmented_adaptive, augmented_drift_oracle
 from ctrl.control.friction_observer import LuGreModel
 from ctrl.control.gains import GainDesign
 from ctrl.rig.plant import PlantConfig
@@ -35,15 +36,22 @@ VARIANTS: dict[str, Callable[..., Any]] = {
         p, identified_lugre, d),
     "augmented-lugre-oracle": lambda p, t, d, *, true_plant: C.augmented_lugre_oracle(
         true_plant, d),
+    # the drifting rig (hipsim compare --drift): online estimates, and the drifting truth
+    "augmented-adaptive": lambda p, t, d: augmented_adaptive(p, d),
+    "augmented-drift-oracle": lambda p, t, d, *, drift_plant: augmented_drift_oracle(
+        drift_plant, d),
 }
 VARIANT_INPUTS: dict[str, tuple[str, ...]] = {
     "augmented-lugre": ("identified_lugre",),
     "augmented-lugre-oracle": ("true_plant",),
+    "augmented-drift-oracle": ("drift_plant",),
 }
 """The keyword inputs a builder takes beyond (identified, true_params, design):
 ``identified_lugre`` (a :class:`ctrl.control.friction_observer.LuGreModel`, the identified
 sigma0, sigma1) and ``true_plant`` (the rig's :class:`ctrl.rig.plant.PlantConfig`, whose
-``friction_law`` must be ``"lugre"``: its true sigma0, sigma1 and ``params``)."""
+``friction_law`` must be ``"lugre"``: its true sigma0, sigma1 and ``params``) and
+``drift_plant`` (the rig's :class:`ctrl.rig.plant.PlantConfig`, any law, with or without a
+``drift``: the truth the drifting oracle follows)."""
 DEFAULT_VARIANTS = ("plain-pd", "workspace-pd", "augmented-rigid", "augmented-friction",
                     "augmented-oracle", "computed-torque-friction")
 IDENTIFIED = "augmented-friction"
@@ -87,7 +95,8 @@ def build_variant(name: str, identified: Params, true_params: Params, design: Ga
         true_params: the rig's true parameters (the static oracles).
         design: the gains of every variant.
         identified_lugre: for ``"augmented-lugre"``.
-        true_plant: for ``"augmented-lugre-oracle"`` (friction law ``"lugre"``).
+        true_plant: for ``"augmented-lugre-oracle"`` (friction law ``"lugre"``) and
+            ``"augmented-drift-oracle"`` (its drift).
 
     Returns:
         The :class:`ctrl.rig.types.Controller`; a variant without :data:`VARIANT_INPUTS` is
@@ -100,9 +109,10 @@ def build_variant(name: str, identified: Params, true_params: Params, design: Ga
         raise ValueError(f"build_variant: unknown variant {name!r}; expected one of "
                          f"{sorted(VARIANTS)}")
     need = VARIANT_INPUTS.get(name, ())
-    if "true_plant" in need and true_plant is None:
+    if ("true_plant" in need or "drift_plant" in need) and true_plant is None:
         raise ValueError(f"variant {name!r} needs true_plant (the rig's PlantConfig)")
     check_variant_inputs((name,), identified_lugre=identified_lugre,
                          friction_law=None if true_plant is None else true_plant.friction_law)
-    inputs = {"identified_lugre": identified_lugre, "true_plant": true_plant}
+    inputs = {"identified_lugre": identified_lugre, "true_plant": true_plant,
+              "drift_plant": true_plant}
     return VARIANTS[name](identified, true_params, design, **{k: inputs[k] for k in need})

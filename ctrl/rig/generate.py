@@ -19,9 +19,9 @@ from ctrl.rig.sensors import SensorConfig
 from ctrl.rig.true_rig import default_collector
 from ctrl.rig.types import Controller
 from ident.model.profiles import Profile
-from ident.model.workspace import check_workspace
+from ident.model.workspace import WorkspaceError, check_workspace
 
-__all__ = ["generate_log"]
+__all__ = ["check_profile_workspace", "generate_log"]
 
 
 def generate_log(plant_cfg: PlantConfig, sensor_cfg: SensorConfig, profile: Profile,
@@ -58,11 +58,7 @@ def generate_log(plant_cfg: PlantConfig, sensor_cfg: SensorConfig, profile: Prof
         if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < lo:
             raise ValueError(f"generate_log: {name}: expected an integer >= {lo}, got {v!r}")
     chunk = n_steps_of(profile, 1, control_rate_hz)  # raises without whole samples per cycle
-    q_ref, _, _ = profile.angles(profile.sample(1000))
-    rep = check_workspace(plant_cfg.params, q_ref,
-                          what=f"profile {profile.name!r} on the true rig")
-    if not rep.ok:
-        raise ValueError(rep.message)
+    check_profile_workspace(plant_cfg.params, profile, control_rate_hz)
     collector = default_collector(profile) if collector is None else collector
     total = int(skip_cycles) + int(cycles)
 
@@ -78,6 +74,26 @@ def generate_log(plant_cfg: PlantConfig, sensor_cfg: SensorConfig, profile: Prof
                      controller_name=collector.name, controller_info=_info(collector),
                      skip_cycles=int(skip_cycles),
                      control_rate_hz=control_rate_hz, notes=notes, extra=extra)
+
+
+def check_profile_workspace(params, profile: Profile, control_rate_hz: float = 1000.0) -> None:
+    """Refuse a profile whose reference leaves the rig's workspace, before anything runs.
+
+    Checks one cycle at the control rate (every sample the controller will be asked to
+    reach), so the collection gains are never designed on an unreachable pose.
+
+    Raises:
+        WorkspaceError: naming the profile, the first sample (and its time in the cycle),
+            the leg and the limit crossed (:func:`ident.model.workspace.check_workspace`).
+    """
+    n = max(2, int(round(float(profile.period) * control_rate_hz)))
+    t = np.arange(n) / control_rate_hz
+    q_ref, _, _ = profile.angles(t)
+    rep = check_workspace(params, q_ref, what=f"profile {profile.name!r} on the rig")
+    if not rep.ok:
+        raise WorkspaceError(f"{rep.message} (sample k is t = k / {control_rate_hz:g} Hz into "
+                             "the cycle); the rig cannot follow this profile: reduce its "
+                             "amplitudes or check its units (degrees?)")
 
 
 def _info(controller: Controller) -> dict | None:

@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from ctrl.rig.drift import DriftConfig, drifted_params
 from ident.core.linalg3 import solve3
 from ident.model import friction as fr
 from ident.model.dynamics import torque
@@ -35,6 +36,7 @@ __all__ = [
     "plant_substeps",
     "plant_readout",
     "model_params",
+    "plant_at",
 ]
 
 FRICTION_LAWS = ("smooth", "stribeck", "lugre")
@@ -68,6 +70,9 @@ class PlantConfig:
             (every period when ``coarse_substeps`` is 0).
         coarse_substeps: RK4 sub-steps of a calm period, 1 <= coarse_substeps <= substeps,
             or 0: every period gets ``substeps`` (static; must be 0 for ``"lugre"``).
+        drift: None (the default: friction constant, the plant exactly as without this
+            field) or a :class:`ctrl.rig.drift.DriftConfig`: the friction of ``params``
+            drifts with the plant's clock (``PlantState.t``), held over each period.
     """
 
     params: Params
@@ -83,6 +88,7 @@ class PlantConfig:
     delay: int = 1
     substeps: int = 6
     coarse_substeps: int = 0
+    drift: DriftConfig | None = None
 
     def __post_init__(self):
         if self.friction_law not in FRICTION_LAWS:
@@ -101,10 +107,13 @@ class PlantConfig:
         if cs and self.friction_law == "lugre":
             raise ValueError("PlantConfig.coarse_substeps: must be 0 with friction_law "
                              "'lugre' (the bristle mode is stiff at every speed)")
+        if self.drift is not None and not isinstance(self.drift, DriftConfig):
+            raise ValueError(f"PlantConfig.drift: expected None or a ctrl.rig.drift."
+                             f"DriftConfig, got {type(self.drift).__name__}")
 
     def replace(self, **changes) -> PlantConfig:
         """A copy with fields changed; numeric fields are converted to float64 arrays."""
-        static = {"params", "friction_law", "delay", "substeps", "coarse_substeps"}
+        static = {"params", "friction_law", "delay", "substeps", "coarse_substeps", "drift"}
         unknown = set(changes) - {f.name for f in dataclasses.fields(self)}
         if unknown:
             raise ValueError(f"PlantConfig.replace: unknown field(s) {sorted(unknown)}")
@@ -113,10 +122,17 @@ class PlantConfig:
         return dataclasses.replace(self, **conv)
 
     def to_dict(self) -> dict:
-        """Plain-JSON description (without ``params``, stored separately as true_params)."""
+        """Plain-JSON description (without ``params``, stored separately as true_params).
+
+        ``drift`` appears only when set (``DriftConfig.to_dict``), so a rig without drift
+        has the description it always had."""
         out = {}
         for f in dataclasses.fields(self):
             if f.name == "params":
+                continue
+            if f.name == "drift":
+                if self.drift is not None:
+                    out["drift"] = self.drift.to_dict()
                 continue
             v = getattr(self, f.name)
             out[f.name] = v if isinstance(v, int | str) else jnp.asarray(v).tolist()
@@ -129,7 +145,8 @@ class PlantConfig:
         Args:
             d: mapping with every key :meth:`to_dict` writes: ``friction_law`` (str),
                 ``delay``, ``substeps``, ``coarse_substeps`` (int), the others numbers
-                (``lugre_sigma0``, ``lugre_sigma1``: lists of 3 numbers) in SI units.
+                (``lugre_sigma0``, ``lugre_sigma1``: lists of 3 numbers) in SI units;
+                optionally ``drift`` (:meth:`ctrl.rig.drift.DriftConfig.from_dict`).
             params: the rig's parameters (not part of ``d``).
 
         Returns:
@@ -141,9 +158,9 @@ class PlantConfig:
         """
         if not isinstance(d, dict):
             raise ValueError(f"PlantConfig.from_dict: expected a dict, got {type(d).__name__}")
-        names = [f.name for f in dataclasses.fields(cls) if f.name != "params"]
+        names = [f.name for f in dataclasses.fields(cls) if f.name not in ("params", "drift")]
         missing = [n for n in names if n not in d]
-        unknown = sorted(str(k) for k in d if k not in names)
+        unknown = sorted(str(k) for k in d if k not in names and k != "drift")
         if missing or unknown:
             raise ValueError(f"PlantConfig.from_dict: missing key(s) {missing}, unknown key(s) "
                              f"{unknown}")
@@ -170,7 +187,13 @@ class PlantConfig:
                                      f"{v!r}")
                 v = jnp.asarray(v, dtype=jnp.float64)
             values[n] = v
-        return cls(params=params, **values)
+        drift = None
+        if d.get("drift") is not None:
+            try:
+                drift = DriftConfig.from_dict(d["drift"])
+            except ValueError as err:
+                raise ValueError(f"PlantConfig.from_dict: key 'drift': {err}") from None
+        return cls(params=params, **values, drift=drift)
 
 
 _PLANT_INT_FIELDS = ("delay", "substeps", "coarse_substeps")
@@ -180,7 +203,7 @@ _PLANT_SHAPES = {"lugre_sigma0": (3,), "lugre_sigma1": (3,)}
 jax.tree_util.register_dataclass(
     PlantConfig,
     data_fields=["params", "sign_width", "lugre_sigma0", "lugre_sigma1", "torque_limit",
-                 "hydraulic_tau", "hydraulic_noise", "coarse_speed", "coarse_omega"],
+                 "hydraulic_tau", "hydraulic_noise", "coarse_speed", "coarse_omega", "drift"],
     meta_fields=["friction_law", "delay", "substeps", "coarse_substeps"],
 )
 
@@ -194,6 +217,8 @@ class PlantState(NamedTuple):
         z: (3,) [rad] LuGre bristle deflection per screw (zero and unused unless ``"lugre"``).
         load: () [N] axial load the cylinder applies over the coming control period.
         pending: (delay, 3) [N m] saturated commands not yet applied, oldest first.
+        t: () [s] the plant's clock (test time at the period's start) when the plant has a
+            drift; None otherwise (no leaf: the state of a rig without drift is unchanged).
     """
 
     q: jax.Array
@@ -201,6 +226,7 @@ class PlantState(NamedTuple):
     z: jax.Array
     load: jax.Array
     pending: jax.Array
+    t: jax.Array | None = None
 
 
 class PlantSample(NamedTuple):
@@ -388,8 +414,18 @@ def plant_init(cfg: PlantConfig, q0, qd0, load0) -> PlantState:
         _, thd = screw_state(cfg.params, q0, qd0)
         g = lp.fc + (lp.fs - lp.fc) * jnp.exp(-((thd / lp.vs) ** 2))
         z = jnp.tanh(thd / cfg.sign_width) * g / lp.sigma0
+    t0 = None if cfg.drift is None else jnp.asarray(0.0, dtype=jnp.float64)
     return PlantState(q=q0, qd=qd0, z=z, load=jnp.asarray(load0, dtype=jnp.float64),
-                      pending=jnp.zeros((cfg.delay, 3)))
+                      pending=jnp.zeros((cfg.delay, 3)), t=t0)
+
+
+def plant_at(cfg: PlantConfig, t) -> PlantConfig:
+    """The rig at test time t () [s]: ``cfg`` with its friction drifted
+    (:func:`ctrl.rig.drift.drifted_params`) and no drift of its own; ``cfg`` itself when it
+    has no drift."""
+    if cfg.drift is None:
+        return cfg
+    return dataclasses.replace(cfg, params=drifted_params(cfg.params, cfg.drift, t), drift=None)
 
 
 def plant_step(cfg: PlantConfig, state: PlantState, tau_cmd, load_ref, xi, dt, n_sub=None):
@@ -408,7 +444,14 @@ def plant_step(cfg: PlantConfig, state: PlantState, tau_cmd, load_ref, xi, dt, n
 
     Returns:
         (state at t_k+1, :class:`PlantSample` of the period).
+
+    With ``cfg.drift`` the period is integrated with the friction of :func:`plant_at` at
+    ``state.t`` and the clock advances by dt.
     """
+    t1 = None
+    if cfg.drift is not None:
+        t1 = state.t + dt
+        cfg = plant_at(cfg, state.t)
     cmd = jnp.clip(tau_cmd, -cfg.torque_limit, cfg.torque_limit)
     if cfg.delay == 0:
         tau, pending = cmd, state.pending
@@ -424,4 +467,4 @@ def plant_step(cfg: PlantConfig, state: PlantState, tau_cmd, load_ref, xi, dt, n
     load1 = load_ref + (state.load - load_ref) * decay + kick * xi
     load1 = jnp.maximum(load1, 0.0)
     sample = PlantSample(q=state.q, qd=state.qd, qdd=qdd0, load=state.load, tau=tau, z=state.z)
-    return PlantState(q=q1, qd=qd1, z=z1, load=load1, pending=pending), sample
+    return PlantState(q=q1, qd=qd1, z=z1, load=load1, pending=pending, t=t1), sample

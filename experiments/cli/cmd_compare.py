@@ -2,12 +2,20 @@
 
     hipsim compare --params RUN_DIR/params.json [--profile iso14242-walking] [--cycles 3]
                    [--uncertainty-samples 100] [--friction stribeck|lugre|smooth]
+                   [--drift none|warmup|mu-step|mu-ramp [--drift-size X]]
                    [--out DIR] [--force]
 
 With ``--friction lugre`` the variants gain ``augmented-lugre-oracle`` (the LuGre observer
 with the rig's true bristle parameters) and, when ``RUN_DIR/reversal.json`` comes from
 ``hipsim identify --model lugre``, ``augmented-lugre`` (the observer with the identified
 ones).
+
+With ``--drift`` the rig's friction drifts over the run (``ctrl.rig.drift.drift_preset``
+over the warm-up plus the measured cycles: ``warmup`` lowers the screw Coulomb and viscous
+torques by 30 %, ``mu-step`` / ``mu-ramp`` raise mu_h by 30 %; ``--drift-size`` changes the
+relative size) and the variants gain ``augmented-adaptive`` (the identified model with its
+friction followed online, ``ctrl.control.adaptive``) and ``augmented-drift-oracle`` (the
+feedforward of the drifting truth), beside the fixed identified model (b).
 
 Parses the options, calls :func:`ctrl.compare.run_comparison` (parameters and draws from
 :func:`ctrl.compare.load_identified` / :func:`ctrl.compare.parameter_draws`), prints the
@@ -46,6 +54,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="friction law of the simulated rig (default %(default)s)")
     p.add_argument("--true-params", type=Path, default=None,
                    help="hipsim.params/1 JSON of the true rig (default: calibrated rig)")
+    p.add_argument("--drift", choices=("none", "warmup", "mu-step", "mu-ramp"), default="none",
+                   help="friction drift of the rig over the run; adds the adaptive and the "
+                        "drifting-oracle variants (default %(default)s)")
+    p.add_argument("--drift-size", type=float, default=None,
+                   help="relative size of the drift (default -0.3 for warmup, +0.3 else)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -56,6 +69,10 @@ def _argv_of(args) -> list[str]:
            "--friction", args.friction]
     if args.true_params is not None:
         out += ["--true-params", str(args.true_params)]
+    if getattr(args, "drift", "none") != "none":
+        out += ["--drift", args.drift]
+        if args.drift_size is not None:
+            out += ["--drift-size", repr(float(args.drift_size))]
     return out + ["--out", str(args.out) if args.out is not None else "DEFAULT"]
 
 
@@ -101,6 +118,9 @@ def run(args) -> int:
     there = [str(out / f) for f in FILES if (out / f).exists()]
     if there and not args.force:  # before any simulation
         raise FileExistsError(f"{', '.join(there)} already exist(s); pass --force to replace")
+    from ident.core.errors import check_output_location
+
+    check_output_location(out, "--out", is_dir=True)  # a read-only folder fails before the work
     identified, record = load_identified(args.params)
     if record is not None and record.code.name != "SUCCESS":
         print(f"hipsim compare: warning: the fit in {args.params} ended {record.code.name} "
@@ -109,6 +129,15 @@ def run(args) -> int:
         ident.load_params(args.true_params)
     plant = default_plant_config(true, friction_law=args.friction)
     profile = ident.builtin_profile(args.profile)
+    drift_name = getattr(args, "drift", "none")
+    if drift_name != "none":
+        from ctrl.rig.drift import drift_preset
+
+        if args.drift_size is not None and not (math.isfinite(args.drift_size)
+                                                and args.drift_size > -1):
+            raise ValueError(f"--drift-size: expected a number > -1, got {args.drift_size}")
+        plant = plant.replace(drift=drift_preset(
+            drift_name, 0.2 + args.cycles * float(profile.period), args.drift_size))
     design = design_gains(identified, bandwidth_hz=args.bandwidth_hz, profile=profile)
     if not design.stable:
         raise ValueError(f"the gain design at {args.bandwidth_hz:g} Hz is not stable on the "
@@ -139,6 +168,8 @@ def run(args) -> int:
         variants += ("augmented-lugre-oracle",)  # LuGre observer when identify fitted one)
         if lugre is not None:
             variants += ("augmented-lugre",)
+    if drift_name != "none":  # the drifting rig: online estimates and the drifting truth
+        variants += ("augmented-adaptive", "augmented-drift-oracle")
     result = run_comparison(identified, plant, profile, n_cycles=args.cycles, seed=args.seed,
                             design=design, sensor_cfg=SensorConfig.default(), cov_draws=draws,
                             progress=progress, variants=variants,

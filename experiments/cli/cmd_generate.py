@@ -17,8 +17,6 @@ import math
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from experiments.cli.rundir import build_run_dir, check_run_dir
 
 NAME = "generate"
@@ -109,6 +107,8 @@ def build(args):
     from ctrl.rig.sensors import SensorConfig
     from ctrl.rig.true_rig import default_collector, default_plant_config, default_true_params
 
+    if not 0 <= args.seed < 2**63:  # JAX's PRNGKey takes a 64-bit seed; larger overflows
+        raise ValueError(f"--seed: expected an integer in 0 .. 2**63 - 1, got {args.seed}")
     _check_int("cycles", args.cycles, 1)
     _check_int("warmup-cycles", args.warmup_cycles, 0)
     _check_int("delay", args.delay, 0)
@@ -148,6 +148,9 @@ def build(args):
         sensors = SensorConfig.default().replace(
             **{field: conv(_opt(args, n)) for n, (field, conv) in _SENSOR_OPTIONS.items()
                if _opt(args, n) is not None})
+    from ctrl.rig.generate import check_profile_workspace
+
+    check_profile_workspace(params, profile)  # before the gains are designed on it
     collector = default_collector(profile)
     config = run_config(profile=args.profile, period=args.period, cycles=args.cycles,
                         warmup_cycles=args.warmup_cycles, seed=args.seed, fmt=args.format,
@@ -273,12 +276,14 @@ def cycle_progress(total: int, enabled: bool = True):
 def generate(args, progress: bool = True):
     """Simulate and write the run directory; returns (out path, RunLog)."""
     from ctrl.rig.generate import generate_log
+    from ident.core.errors import check_output_location
 
     out = Path(args.out)
     _check_target(out, args.force)
     parent = out.parent if str(out.parent) else Path(".")
     if not parent.is_dir():
         raise FileNotFoundError(f"{parent}: the parent folder of --out does not exist")
+    check_output_location(out, "--out", is_dir=True)  # before the (long) simulation
     profile, plant, sensors, collector, config = build(args)
     with cycle_progress(args.warmup_cycles + args.cycles, progress) as bar:
         log = generate_log(plant, sensors, profile, args.cycles, args.seed,
@@ -291,6 +296,8 @@ def generate(args, progress: bool = True):
 
 
 def run(args) -> int:
+    import numpy as np
+
     from ctrl.rig.true_rig import PAPER_TORQUE_MAX
 
     out, log = generate(args, progress=not args.no_progress)

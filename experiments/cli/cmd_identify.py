@@ -4,8 +4,8 @@
                     [--derivatives butter|kalman] [--cutoff-hz auto|HZ] [--holdout-cycles 2]
                     [--no-validation-profile] [--model auto|smooth|stribeck|lugre]
                     [--inverse-model default|stribeck|stribeck-nonlinear]
-                    [--prior-rel-std R] [--min-screw-speed 10] [--reversal-guard-ms 0]
-                    [--no-torque-gains]
+                    [--prior-rel-std R] [--min-screw-speed 10] [--reversal-guard-s 0]
+                    [--no-torque-gains] [--accept-edited-log]
 
 DATASET is a log (``log.csv``/``log.parquet``, or a directory holding exactly one ``log``
 table, e.g. the output of ``hipsim generate``). RUN_DIR gets ``params.json`` (the first
@@ -42,7 +42,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("dataset", type=Path, help="log table, its stem, or a directory with log.*")
     p.add_argument("--method", action="append", choices=("ls", "wls", "lm", "adam"),
                    help="identification method; repeat for several (default wls; the first "
-                        "is exported as params.json)")
+                        "is exported as params.json; hipsim pipeline runs wls and adam, the "
+                        "second as the optax cross-check, which a single identify need not "
+                        "pay for)")
     p.add_argument("--out", required=True, type=Path, help="run directory to write")
     p.add_argument("--force", action="store_true",
                    help="replace an existing run directory of an earlier hipsim identify")
@@ -68,27 +70,38 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "adds the screw Stribeck excess at a fixed Stribeck velocity; "
                         "stribeck-nonlinear also fits that velocity and the smooth-sign "
                         "width: needs --method lm or adam, meant with --min-screw-speed 0)")
-    p.add_argument("--prior-rel-std", type=float, default=None,
-                   help="Gaussian prior on the base parameters, relative std (default none)")
+    p.add_argument("--prior-rel-std", type=float, default=0.0,
+                   help="Gaussian prior on the base parameters, relative std (default "
+                        "%(default)s: no prior; as [identify] prior_rel_std of a config)")
     p.add_argument("--min-screw-speed", type=float, default=10.0,
                    help="fit only samples with every |screw rate| above this [rad/s]; the "
                         "reversals, where the plant sticks and the Stribeck excess lives, are "
                         "left out (default %(default)s; 0: all)")
-    p.add_argument("--reversal-guard-ms", type=float, default=0.0,
+    p.add_argument("--reversal-guard-s", type=float, default=None,
                    help="with --min-screw-speed, also leave out the samples this close to a "
-                        "slower one [ms]: the derivative filter smears a reversal's "
-                        "acceleration step over a few of its time constants (default "
-                        "%(default)s: none; 10-20 ms removes that bias on low-noise data)")
+                        "slower one [s]: the derivative filter smears a reversal's "
+                        "acceleration step over a few of its time constants (default 0: "
+                        "none; 0.01-0.02 s removes that bias on low-noise data; as "
+                        "[identify] reversal_guard_s of a config)")
+    p.add_argument("--reversal-guard-ms", type=float, default=None,
+                   help="the same in milliseconds (kept for older scripts)")
     p.add_argument("--no-torque-gains", action="store_true",
                    help="do not rescale the three measured torques to a consistent "
                         "calibration before fitting (ident.torque_gain)")
     p.add_argument("--torque-calibration-std", type=float, default=0.01,
                    help="per-motor std of the torque-constant calibration [1]; its common "
                         "part (/ sqrt 3) goes into the intervals (default %(default)s)")
+    p.add_argument("--accept-edited-log", action="store_true",
+                   help="read a log table whose content no longer matches the table_sha256 "
+                        "its sidecar recorded (an edited table; default: refused)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
 def _log_path(ds: Path) -> Path:
+    if ds.suffix.lower() == ".tdms":
+        raise ValueError(f"{ds}: a TDMS recording; convert it into a log first: hipsim "
+                         f"import-tdms {ds} --map MAPPING.json --out DIR, then hipsim identify "
+                         "DIR (docs/log-format.md, 'TDMS import')")
     if ds.is_dir():
         found = [ds / n for n in ("log.csv", "log.parquet") if (ds / n).exists()]
         if len(found) != 1:
@@ -98,16 +111,62 @@ def _log_path(ds: Path) -> Path:
     return ds
 
 
+def _guard_s(args) -> float:
+    s, ms = args.reversal_guard_s, args.reversal_guard_ms
+    if s is not None and ms is not None:
+        raise ValueError("--reversal-guard-s and --reversal-guard-ms: give one of them")
+    return s if s is not None else (0.0 if ms is None else ms / 1000.0)
+
+
 def _prep(args):
     """The :class:`ident.workflow.prepare.PrepConfig` of the options (checked there)."""
     from ident.workflow.prepare import PrepConfig
 
     return PrepConfig(derivatives=args.derivatives, cutoff_hz=args.cutoff_hz,
                       min_screw_speed=args.min_screw_speed,
-                      reversal_guard_s=args.reversal_guard_ms / 1000.0,
+                      reversal_guard_s=_guard_s(args),
                       torque_gains=not args.no_torque_gains,
                       torque_calibration_std=args.torque_calibration_std,
                       holdout_cycles=args.holdout_cycles)
+
+
+def _check_simulator_entries(log, side) -> None:
+    """Name the sidecar and key when ``extra.plant`` / ``extra.sensors`` cannot rebuild the rig.
+
+    The report's validation run and torque-gain truth rebuild the simulated rig from these
+    entries (``identify_report.plant_of``); a wrong value would otherwise fail deep inside
+    that code without naming the file or the key.
+
+    Raises:
+        LogFormatError: naming ``side`` and ``extra.plant`` or ``extra.sensors``.
+    """
+    from experiments.cli.identify_report import plant_of
+    from ident.logs.validate import LogFormatError
+    from ident.model.params import default_params
+    from ident.model.params_io import params_from_json_dict
+
+    extra = log.meta.get("extra") or {}
+    tp = log.meta.get("true_params")
+    for key in ("plant", "sensors"):
+        if key not in extra:
+            continue
+        try:
+            true = params_from_json_dict(tp, f"{side}: true_params") if tp else default_params()
+            plant_of({"extra": {key: extra[key]}}, true)
+        except (ValueError, TypeError, KeyError, AttributeError, OverflowError) as err:
+            raise LogFormatError(side, f"sidecar 'extra.{key}' cannot describe the simulated "
+                                 f"rig ({type(err).__name__}: {err}); expected the entry that "
+                                 "hipsim generate writes", kind="sidecar_invalid") from None
+
+
+def _prior(rel_std: float) -> float | None:
+    """The ``--prior-rel-std`` value for the library: 0 (no prior) is None there."""
+    import math
+
+    if not (math.isfinite(rel_std) and 0 <= rel_std <= 10):
+        raise ValueError(f"--prior-rel-std: expected a finite relative std in 0 .. 10 (0: no "
+                         f"prior), got {rel_std}")
+    return None if rel_std == 0 else rel_std
 
 
 def _pct(a) -> str:
@@ -116,9 +175,14 @@ def _pct(a) -> str:
 
 def run(args) -> int:
     from experiments.cli.identify_report import check_run_dir, identify_rig_log, write_identify_run
+    from ident.core.errors import check_output_location
     from ident.fit.solvers import solver_from_name
+    from ident.logs.runlog import read_log, sidecar_path
 
     methods = tuple(args.method or ["wls"])
+    dup = sorted({m for m in methods if methods.count(m) > 1})
+    if dup:
+        raise ValueError(f"--method: {dup} given more than once; each method runs once")
     solvers = tuple(solver_from_name(m) for m in methods)
     prep = _prep(args)  # bad values are named before the log is read
     log_path = _log_path(Path(args.dataset))
@@ -138,11 +202,17 @@ def run(args) -> int:
             bar.update(1)
 
     check_run_dir(Path(args.out), args.force)  # fail before the (long) fit
+    check_output_location(args.out, "--out", is_dir=True)
+    log = read_log(log_path, accept_edited_table=args.accept_edited_log)
+    _check_simulator_entries(log, sidecar_path(log_path))
     try:
-        res = identify_rig_log(log_path, solvers=solvers, prep=prep, model=args.inverse_model,
+        # the path when it reads back unchanged: the report then names the file
+        res = identify_rig_log(log if args.accept_edited_log else log_path, solvers=solvers,
+                               prep=prep, model=args.inverse_model,
                                structure=args.model,
-                               prior_rel_std=args.prior_rel_std,
-                               validation_profile=validation_profile, progress=progress)
+                               prior_rel_std=_prior(args.prior_rel_std),
+                               validation_profile=validation_profile, progress=progress,
+                               source=str(log_path))
     finally:
         if bar is not None:
             bar.close()

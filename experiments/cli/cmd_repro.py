@@ -13,11 +13,12 @@ import sys
 import textwrap
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import jax
-import numpy as np
+if TYPE_CHECKING:  # annotations only: the parser must not import JAX (experiments.cli.app)
+    import numpy as np
 
-import ident
+    import ident
 
 NAME = "repro"
 HELP = "compare the model with the paper's section 5 numbers (ISO 14242-1 walking cycle)"
@@ -85,9 +86,15 @@ EXPLANATION = (
 # --------------------------------------------------------------------------- computation
 
 
-@jax.jit
+_ANGLES = []  # the jitted profile.angles, made on first use (this module imports no JAX)
+
+
 def _angles(profile, t):
-    return profile.angles(t)
+    if not _ANGLES:
+        import jax
+
+        _ANGLES.append(jax.jit(lambda prof, tt: prof.angles(tt)))
+    return _ANGLES[0](profile, t)
 
 
 def kinematics_curves(params: ident.Params, profile: ident.Profile,
@@ -106,6 +113,10 @@ def kinematics_curves(params: ident.Params, profile: ident.Profile,
     Raises:
         ident.WorkspaceError: the profile leaves the workspace.
     """
+    import numpy as np
+
+    import ident
+
     if n_samples < 2:
         raise ValueError(f"n_samples: expected >= 2, got {n_samples}")
     t = profile.sample(int(n_samples))
@@ -149,6 +160,10 @@ def torque_curves(params: ident.Params, profile: ident.Profile,
     Parts: ``platform``, ``lever``, ``slider``, ``screw``, ``friction`` (all friction),
     ``friction_hip`` (eq. 16), ``tau`` (total), from :func:`ident.inverse_dynamics`.
     """
+    import numpy as np
+
+    import ident
+
     t = profile.sample(int(n_samples))
     q, qd, qdd = _angles(profile, t)
     r = ident.inverse_dynamics(params, q, qd, qdd, profile.load(t))
@@ -168,6 +183,8 @@ def torque_table(params: ident.Params, profile: ident.Profile,
         "slider", "screw", "total": [3 floats]}}``; ``platform_plus_hip_friction`` is a peak
         magnitude, the others signed maxima.
     """
+    import numpy as np
+
     c = torque_curves(params, profile, n_samples) if torques is None else torques
     nmm = 1e3
 
@@ -302,29 +319,48 @@ def write_plots(curves: dict, directory, name: str = "profile") -> list[Path]:
 
 
 def write_torque_plots(torques: dict, directory, name: str = "profile") -> list[Path]:
-    """Fig. 8-like PNG: the four torque parts, the eq. 16 friction and the total, per screw."""
+    """Fig. 8-like PNG: the four torque parts, the eq. 16 friction and the total, per screw.
+
+    The paper's maxima are marked per screw as dotted lines in the screw's colour: the
+    Fig. 8 part maxima on the part panels (the platform part against the platform inertia
+    plus the eq. 16 friction, as in the text table) and the measured totals of Fig. 11 on
+    the total. The legend sits below the panels, off the curves.
+    """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
 
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     t = torques["t"]
-    panels = [("platform", "(a) moving platform (inertia)"), ("lever", "(b) joint lever"),
-              ("slider", "(c) slider"), ("screw", "(d) lead screw"),
-              ("friction_hip", "eq. 16 hip joint + thrust bearing friction"),
-              ("tau", "total motor torque")]
-    fig = Figure(figsize=(10.0, 8.0), constrained_layout=True)
+    paper = PAPER["torque_parts_max_Nmm"]
+    panels = [("platform", "(a) moving platform (inertia)", "platform"),
+              ("lever", "(b) joint lever", "lever"),
+              ("slider", "(c) slider", "slider"), ("screw", "(d) lead screw", "screw"),
+              ("friction_hip", "eq. 16 hip joint + thrust bearing friction", None),
+              ("tau", "total motor torque", "total")]
+    fig = Figure(figsize=(10.0, 8.6), constrained_layout=True)
     FigureCanvasAgg(fig)
     axes = fig.subplots(3, 2, sharex=True).ravel()
-    for ax, (key, title) in zip(axes, panels, strict=True):
+    colors = ("C0", "C1", "C2")
+    for ax, (key, title, pkey) in zip(axes, panels, strict=True):
         for i in range(3):
-            ax.plot(t, torques[key][:, i] * 1e3, label=f"screw {i + 1}")
-        ax.set_title(title, fontsize="medium")
+            ax.plot(t, torques[key][:, i] * 1e3, color=colors[i], lw=1.2)
+            if pkey is not None:
+                ax.axhline(paper[pkey][i], color=colors[i], ls=":", lw=1.3)
+        what = ("the paper's measured maximum (Fig. 11)" if key == "tau" else
+                "the paper's maximum (Fig. 8)" if pkey else None)
+        ax.set_title(f"{title}\n" + (f"(dotted: {what})" if what else
+                                      "(the paper gives no maximum)"), fontsize="medium")
         ax.set_ylabel("torque [N mm]")
         ax.grid(True, alpha=0.3)
-    axes[0].legend(fontsize="small")
     for ax in axes[-2:]:
         ax.set_xlabel("time [s]")
+    handles = [Line2D([], [], color=c, lw=1.2, label=f"screw {i + 1}: hipsim")
+               for i, c in enumerate(colors)]
+    handles += [Line2D([], [], color=c, ls=":", lw=1.3, label=f"screw {i + 1}: paper's maximum")
+                for i, c in enumerate(colors)]
+    fig.legend(handles=handles, loc="outside lower center", ncol=3, fontsize="small")
     fig.suptitle(f"Contributions to the motor torques ({name})")
     path = d / "repro_torque_parts.png"
     fig.savefig(path, dpi=120)
@@ -348,7 +384,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="parameter JSON (hipsim.params/1); default: the paper's values")
 
 
+def stdout_is_data(args: argparse.Namespace) -> bool:
+    """``--json`` puts the report itself on stdout (``hipsim -q`` leaves it there)."""
+    return bool(args.json)
+
+
 def run(args: argparse.Namespace) -> int:
+    import ident
+
     params = ident.load_params(args.params) if args.params else ident.default_params()
     profile = ident.builtin_profile(args.profile)
     curves = kinematics_curves(params, profile, args.samples)

@@ -2,7 +2,12 @@
 
 A TOML file may override any default; its tables and keys must be the ones below (an
 unknown key is an error naming it and listing the allowed ones). Every value is checked on
-load, before anything runs.
+load, before anything runs; the [identify] values that ``hipsim identify`` also takes are
+checked by :class:`ident.workflow.prepare.PrepConfig` itself, so the CLI, the TOML and the
+library share one range per setting (and one name: ``reversal_guard_s`` is
+``--reversal-guard-s``, ``prior_rel_std = 0.0`` is ``--prior-rel-std 0``, no prior). Example
+files with every key explained ship in ``experiments/configs/`` (``default.toml``,
+``quick.toml``, ``precise-reversals.toml``).
 
 .. code-block:: toml
 
@@ -32,8 +37,8 @@ load, before anything runs.
     reversal_guard_s = 0.0         # [s] also leave out samples this close to a slower one
                                    # (derivative smear at the reversals; 0: none)
     torque_gains = true            # make the three torque calibrations consistent first
-    torque_calibration_std = 0.01  # per-motor torque-constant calibration std [1]; its common
-                                   # part (/ sqrt 3) goes into the intervals (0: noise only)
+    torque_calibration_std = 0.01  # per-motor torque-constant calibration std [1], 0 .. 0.2;
+                                   # its common part (/ sqrt 3) goes into the intervals
 
     [control]
     profile = "iso14242-walking"
@@ -55,12 +60,14 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ident.core.errors import HipsimInputError
 from ident.fit.solvers import METHODS
 
-__all__ = ["PipelineConfig", "ConfigError", "load_config", "config_to_dict", "preflight"]
+__all__ = ["PipelineConfig", "ConfigError", "load_config", "config_to_dict", "config_to_toml",
+           "preflight"]
 
 
-class ConfigError(ValueError):
+class ConfigError(HipsimInputError):
     """A configuration file or value is invalid (the message names file, table and key)."""
 
 
@@ -181,25 +188,23 @@ def _validate(cfg: PipelineConfig, src: str) -> None:
         bad("generate", "delay", f"expected >= 0 samples, got {g.delay}")
     if g.true_params and not Path(g.true_params).is_file():
         bad("generate", "true_params", f"file not found: {g.true_params}")
+    if not 0 <= g.seed < 2**63:
+        bad("generate", "seed", f"expected an integer in 0 .. 2**63 - 1, got {g.seed}")
     if not i.methods:
         bad("identify", "methods", "expected at least one method")
     for m in i.methods:
         if m not in METHODS:
             bad("identify", "methods", f"unknown method {m!r}; expected some of {list(METHODS)}")
-    if i.cutoff_hz != "auto" and not i.cutoff_hz > 0:
-        bad("identify", "cutoff_hz", f"expected > 0 Hz, got {i.cutoff_hz}")
+    dup = sorted({m for m in i.methods if i.methods.count(m) > 1})
+    if dup:
+        bad("identify", "methods", f"{dup} listed more than once; each method runs once")
     if i.holdout_cycles < 1 or i.holdout_cycles >= g.cycles:
         bad("identify", "holdout_cycles",
             f"expected 1 <= holdout_cycles < generate.cycles = {g.cycles}, got {i.holdout_cycles}")
-    if not i.min_screw_speed >= 0:
-        bad("identify", "min_screw_speed", f"expected >= 0 rad/s, got {i.min_screw_speed}")
-    if not (math.isfinite(i.reversal_guard_s) and i.reversal_guard_s >= 0):
-        bad("identify", "reversal_guard_s", f"expected >= 0 s, got {i.reversal_guard_s}")
-    if not (0 <= i.torque_calibration_std < 1):
-        bad("identify", "torque_calibration_std",
-            f"expected 0 <= std < 1 (a relative std), got {i.torque_calibration_std}")
-    if not i.prior_rel_std >= 0:
-        bad("identify", "prior_rel_std", f"expected >= 0 (0 = no prior), got {i.prior_rel_std}")
+    if not (math.isfinite(i.prior_rel_std) and 0 <= i.prior_rel_std <= 10):
+        bad("identify", "prior_rel_std", f"expected a finite relative std in 0 .. 10 (0 = no "
+            f"prior), got {i.prior_rel_std}")
+    _check_prep(i, bad)
     if c.cycles < 1:
         bad("control", "cycles", f"expected >= 1, got {c.cycles}")
     # the PD gains are designed from bandwidth and damping (ctrl.gains): K_p = M w_n^2 and
@@ -214,6 +219,24 @@ def _validate(cfg: PipelineConfig, src: str) -> None:
         bad("control", "uncertainty_samples", f"expected >= 0, got {c.uncertainty_samples}")
     if e.feedforward_points < 2:
         bad("export", "feedforward_points", f"expected >= 2, got {e.feedforward_points}")
+
+
+# [identify] keys that are PrepConfig fields of the same name: their ranges live there only
+_PREP_KEYS = ("derivatives", "cutoff_hz", "holdout_cycles", "min_screw_speed",
+              "reversal_guard_s", "torque_gains", "torque_calibration_std")
+
+
+def _check_prep(i: IdentifyConfig, bad) -> None:
+    """The [identify] values that :class:`ident.workflow.prepare.PrepConfig` holds, checked by
+    PrepConfig itself (one range per setting for the CLI, the TOML and the library)."""
+    from ident.workflow.prepare import PrepConfig
+
+    try:
+        PrepConfig(**{k: getattr(i, k) for k in _PREP_KEYS})
+    except ValueError as err:
+        msg = str(err)
+        key = next((k for k in _PREP_KEYS if msg.startswith(f"PrepConfig.{k}:")), "")
+        bad("identify", key or "?", msg.split(": ", 1)[1] if key else msg)
 
 
 def load_config(path: str | Path | None = None) -> PipelineConfig:
@@ -286,3 +309,35 @@ def preflight(cfg: PipelineConfig, src: str = "<config>") -> None:
         rep = ident.check_workspace(params, q, what=f"profile {name!r}")
         if not rep.ok:
             raise ConfigError(f"{src}: [{section}] profile: {rep.message}")
+
+
+def config_to_toml(cfg: PipelineConfig) -> str:
+    """The configuration as TOML text that :func:`load_config` reads back to ``cfg``.
+
+    One table per section in the dataclass order, every key with its value (strings quoted,
+    lists inline); a key whose value is None (TOML has no null) is written as a comment and
+    so keeps its default on reading. ``hipsim pipeline --print-config`` prints this.
+    """
+    import json
+
+    def value(v) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, int):
+            return str(v)
+        if isinstance(v, float):
+            return repr(v) if math.isfinite(v) else ("nan" if v != v else
+                                                     ("inf" if v > 0 else "-inf"))
+        if isinstance(v, str):
+            return json.dumps(v)  # a JSON string is a TOML basic string
+        if isinstance(v, list | tuple):
+            return "[" + ", ".join(value(x) for x in v) + "]"
+        raise TypeError(f"config value {v!r}: no TOML form for {type(v).__name__}")
+
+    lines = ["# hipsim pipeline configuration (hipsim pipeline --print-config); "
+             "read back with --config FILE"]
+    for section, table in config_to_dict(cfg).items():
+        lines += ["", f"[{section}]"]
+        for k, v in table.items():
+            lines.append(f"# {k}: not set (the default)" if v is None else f"{k} = {value(v)}")
+    return "\n".join(lines) + "\n"

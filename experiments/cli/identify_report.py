@@ -23,15 +23,25 @@ from ident.workflow.identify_run import SCHEMA, IdentifyRun, truth_rows
 
 __all__ = [
     "SCHEMA",
+    "estimate_table",
+    "headline_lines",
+    "quantity_labels",
+    "WELL_DETERMINED_REL_STD",
     "identify_rig_log",
     "validation_log",
     "write_identify_run",
     "check_run_dir",
+    "plant_of",
 ]
 
 
-def _plant_of(meta, true):
-    """(PlantConfig, SensorConfig) of a synthetic log's sidecar (defaults where absent)."""
+def plant_of(meta, true):
+    """(PlantConfig, SensorConfig) of a synthetic log's sidecar (defaults where absent).
+
+    Args:
+        meta: the log's sidecar dict (``extra.plant``, ``extra.sensors`` are read).
+        true: the rig's true :class:`~ident.model.params.Params`.
+    """
     from ctrl.rig.sensors import SensorConfig
     from ctrl.rig.true_rig import default_plant_config
 
@@ -50,6 +60,21 @@ def _plant_of(meta, true):
     return plant, sensors
 
 
+_plant_of = plant_of  # the former private name (cmd_identify used it)
+
+
+def _simulator_wrote(meta) -> bool:
+    """True when hipsim's simulator wrote the log: its torque-gain draw is then known.
+
+    Only such a sidecar (``source`` "synthetic" with the simulated sensors and plant under
+    ``extra``, as :func:`ctrl.rig.generate.generate_log` writes them) lets the log's seed
+    reproduce the gains; a converted log with ``true_params`` and a ``seed`` does not.
+    """
+    extra = meta.get("extra") or {}
+    return (meta.get("source") == "synthetic" and meta.get("seed") is not None
+            and isinstance(extra.get("sensors"), dict) and isinstance(extra.get("plant"), dict))
+
+
 def _true_torque_scales(meta, true) -> np.ndarray:
     """(3,) mean-one scales s_i = (1 / (1 + g_i)) / mean(1 / (1 + g)) of a synthetic log's
     drawn torque gain errors g_i (``ctrl.rig.closed_loop.run_sensor_errors`` with its seed)."""
@@ -57,7 +82,7 @@ def _true_torque_scales(meta, true) -> np.ndarray:
 
     from ctrl.rig.closed_loop import run_sensor_errors
 
-    _, sensors = _plant_of(meta, true)
+    _, sensors = plant_of(meta, true)
     g = np.asarray(run_sensor_errors(sensors, jax.random.PRNGKey(int(meta["seed"]))).torque_gain)
     s = 1.0 / (1.0 + g)
     return s / s.mean()
@@ -85,7 +110,7 @@ def validation_log(meta: dict, true, profile_name: str, period: float, cycles: i
     from ctrl.rig.generate import generate_log
 
     profile = ident.builtin_profile(profile_name, period=period)
-    plant, sensors = _plant_of(meta, true)
+    plant, sensors = plant_of(meta, true)
     try:
         return generate_log(plant, sensors, profile, cycles, seed, skip_cycles=1,
                             notes="validation run of hipsim identify")
@@ -98,7 +123,8 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
                      nominal=None, validation_profile: str | None = "sinusoid",
                      validation_cycles: int = 2, validation_seed: int = 1,
                      structure: str = "smooth",
-                     progress: Callable[[str], None] | None = None) -> IdentifyRun:
+                     progress: Callable[[str], None] | None = None,
+                     source: str | None = None) -> IdentifyRun:
     """:func:`ident.workflow.identify_run.identify_log` with the simulator's extras.
 
     Args:
@@ -116,6 +142,8 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
             fit's ``params`` become the identified ones and ``reversal`` holds the stage), or
             "auto": "stribeck" when the sidecar records the collection PD, else "smooth".
         progress: called with a short label before each stage.
+        source: how a RunLog passed as ``log`` is named in the report (default its path
+            for a path, else "RunLog"), e.g. the file an edited table was read from.
 
     Returns:
         :class:`~ident.workflow.identify_run.IdentifyRun` with the validation run last in
@@ -136,7 +164,6 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
 
     say = progress or (lambda _label: None)
     prep = PrepConfig() if prep is None else prep  # the options are checked before the read
-    source = None
     if not isinstance(log, RunLog):
         say("reading log")
         source = str(log)
@@ -178,7 +205,7 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
             source=source or "RunLog")
         if true is not None:
             try:
-                tplant, _ = _plant_of(log.meta, true)
+                tplant, _ = plant_of(log.meta, true)
             except (ValueError, KeyError, TypeError):
                 tplant = None
             reversal = reversal._replace(true_params=true, true_plant=tplant)
@@ -196,12 +223,16 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
     gains_truth = None
     truth = run.truth
     if true is not None:
-        if run.gains is not None and log.meta.get("seed") is not None:
+        if run.gains is not None and _simulator_wrote(log.meta):
             gains_truth = _true_torque_scales(log.meta, true)
+        elif run.gains is not None and log.meta.get("seed") is not None:
+            notes.append("torque-gain truth not shown: the sidecar has a seed but does not "
+                         "record hipsim's simulated sensors and plant (extra.sensors, "
+                         "extra.plant), so hipsim's random stream would not be the log's")
         say("truth comparison")
         spec = run.fits[run.methods[0]].spec
         if not spec.nonlinear:
-            plant, _ = _plant_of(log.meta, true)
+            plant, _ = plant_of(log.meta, true)
             if plant.friction_law == "lugre":
                 notes.append("structural values not computed: the plant's LuGre friction has "
                              "no Params torque")
@@ -214,6 +245,8 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
                                       nominal=nom).theta
                 truth = {m: truth_rows(run.fits[m], true, structural) for m in run.methods}
     config = dict(run.config)
+    for key in ("torque_timing", "load_timing"):  # as the log states them (docs/log-format.md)
+        config.setdefault(key, log.meta.get(key))
     config.update(validation_profile=validation_profile,
                   validation_cycles=int(validation_cycles),
                   validation_seed=int(validation_seed), structure=structure)
@@ -240,22 +273,303 @@ def _fmt_pct(a) -> str:
     return ", ".join(f"{100 * x:.2f} %" for x in np.asarray(a))
 
 
+# --------------------------------------------------------------------------------- words
+
+_FIELD_WORDS = {
+    "platform_inertia": ("platform inertia I_{ax} (mean of the two platforms)", ("xx", "yy", "zz")),
+    "lever_inertia": ("lever inertia I_{ax}", ("xx", "yy", "zz")),
+    "slider_mass": ("slider mass", None),
+    "lever_mass": ("lever mass", None),
+    "screw_inertia": ("rotor + lead-screw inertia", None),
+    "lever_I_t": ("lever transverse inertia (I_xx + I_yy)/2", None),
+    "lever_dI": ("lever inertia difference (I_xx - I_yy)/2", None),
+    "c_F": ("eq. 16 load coefficient c_F = r_h mu_h + r_t mu_t", None),
+    "c_0": ("eq. 16 constant moment c_0 = r_t mu_t m_m g", None),
+    "screw_coulomb": ("screw {i} Coulomb friction (slider's folded in)", None),
+    "screw_viscous": ("screw {i} viscous friction (slider's folded in)", None),
+    "slider_coulomb": ("slider {i} Coulomb friction", None),
+    "slider_viscous": ("slider {i} viscous friction", None),
+    "screw_stribeck": ("screw {i} Stribeck excess", None),
+    "screw_stribeck_velocity": ("Stribeck velocity (all screws)", None),
+    "screw_width": ("smooth-sign width (all screws)", None),
+    "hip_mu": ("hip-joint friction factor", None),
+    "thrust_mu": ("thrust-bearing friction factor", None),
+}
+WELL_DETERMINED_REL_STD = 0.05
+"""A quantity is *well determined* when its std is at most 5 % of its value (its 95 % interval
+within about +-10 %)."""
+
+
+def _coord_words(name: str) -> str:
+    """One coordinate name (``field`` or ``field[i]``) in words."""
+    field, idx = (name.split("[")[0], None)
+    if "[" in name:
+        idx = int(name.split("[")[1].rstrip("]"))
+    words, axes = _FIELD_WORDS.get(field, (field.replace("_", " "), None))
+    if idx is not None and axes is not None:
+        return words.replace("{ax}", axes[idx])
+    if idx is not None:
+        return words.replace("{i}", str(idx + 1))
+    return words
+
+
+def quantity_labels(fit) -> list[tuple[str, str, str]]:
+    """(words, combination, unit) of each fitted quantity of a FitResult, in order.
+
+    ``combination`` is what the data determine: the base coordinate plus what is lumped into
+    it (from :class:`ident.fit.identifiability.IdentifiabilityReport`), e.g.
+    ``slider_mass + 0.5*lever_mass``; a base coordinate with lumped terms is named as a
+    combination ("slider mass + 0.5 lever mass"), never as the single parameter.
+    """
+    rep = fit.report
+    out = []
+    for k, name in enumerate(fit.names):
+        desc = fit.descriptions[k]
+        combo = desc.split(" [")[0].strip()
+        if k < rep.rank:
+            b = rep.base[k]
+            terms = [(rep.lumping[k, m], rep.names[d]) for m, d in enumerate(rep.dependent)
+                     if rep.lumping[k, m] != 0.0]
+            words = _coord_words(rep.names[b])
+            if terms:
+                words += "".join(f" {'-' if c < 0 else '+'} {abs(c):.4g} x {_coord_words(n)}"
+                                 for c, n in terms)
+                if rep.names[b] == "lever_I_t":
+                    words = "lever transverse inertia combination: " + words
+        else:
+            words = _coord_words(name)
+        out.append((words, combo, fit.units[k]))
+    return out
+
+
+def _md_cell(text: str) -> str:
+    return str(text).replace("|", "\\|")
+
+
+def _nominal_text(x: float) -> str:
+    return "not given by the paper" if x == 0 else f"{x:.6g}"
+
+
+def _weak_reason(fit, k: int) -> str:
+    """Why quantity k of ``fit`` is poorly determined, with the numbers."""
+    rep = fit.report
+    why = []
+    cov = np.asarray(fit.cov)
+    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        corr = cov[k] / (sd[k] * sd)
+    corr[k] = 0.0
+    corr = np.where(np.isfinite(corr), corr, 0.0)
+    j = int(np.argmax(np.abs(corr))) if corr.size > 1 else None
+    if k < rep.rank:
+        b = rep.base[k]
+        sigma = float(np.mean(np.asarray(fit.residuals.sigma)))
+        why.append(f"a change as large as its nominal size moves the torque by only "
+                   f"{1e3 * float(rep.column_rms[b]):.3g} mN m RMS against "
+                   f"{1e3 * sigma:.3g} mN m of residual noise")
+    if j is not None and abs(corr[j]) >= 0.9:
+        why.append(f"correlated with {fit.names[j]} (r = {corr[j]:+.2f})")
+    return "; ".join(why) if why else "weakly excited by this motion"
+
+
+def headline_lines(run) -> list[str]:
+    """The opening lines of report.md: what, held-out NRMS, well-determined count, the weak."""
+    from ident.fit.codes import IdentCode
+
+    m0 = run.methods[0]
+    fit = run.fits[m0]
+    labels = quantity_labels(fit)
+    n = len(fit.names)
+    well = [k for k in range(n) if np.isfinite(fit.rel_std[k])
+            and fit.rel_std[k] <= WELL_DETERMINED_REL_STD]
+    weak = [k for k in range(n) if k not in well]
+    what = (f"the inverse dynamic model ({n} quantities: inertias, the eq. 16 load terms and "
+            f"the screw friction; method `{m0}`) from {run.config['log_cycles']} cycle(s) of "
+            f"`{Path(run.config['source']).name}`")
+    rr = run.reversal
+    if rr is not None and getattr(rr, "oe", None) is not None:
+        held = tuple(getattr(rr.oe, "held", ()) or ())
+        what += (f", then the {rr.structure} friction at the screw reversals by output error "
+                 f"({len(rr.oe.names)} quantities"
+                 + (f", {len(held)} held at its start by the Fisher test: {', '.join(held)}"
+                    if held else "") + "; section 'Friction at the reversals')")
+    lines = [f"**Identified** {what}; fit {fit.code.name}."]
+    held = [v for v in run.validation[m0] if v.name == "held-out"]
+    if held:
+        v = held[0]
+        txt = (f"**Held-out torque NRMS {100 * v.nrms_total:.2f} %** on "
+               f"{run.config['holdout_cycles']} cycle(s) the fit did not see "
+               f"({_fmt_pct(v.nrms_moving)} away from the reversals)")
+        if rr is not None and rr.validation:
+            vo = rr.validation.get(rr.structure)
+            if vo is not None:
+                txt += (f"; simulated in closed loop with the output-error friction "
+                        f"{100 * vo.nrms_total:.2f} %")
+        lines.append(txt + ".")
+    else:
+        lines.append("No held-out cycles: the NRMS below is on the fitted data only.")
+    lines.append(f"**{len(well)} of {n} quantities well determined** (std at most "
+                 f"{100 * WELL_DETERMINED_REL_STD:g} % of the value).")
+    if weak:
+        items = []
+        for k in weak:
+            rs = fit.rel_std[k]
+            rs_txt = f"rel std {100 * rs:.3g} %" if np.isfinite(rs) else "no finite std"
+            items.append(f"{labels[k][0]} (`{labels[k][1]}`, {rs_txt}: {_weak_reason(fit, k)})")
+        lines.append("**Weak:** " + "; ".join(items) + ".")
+    if fit.report.dependent:
+        lines.append(f"**Not identifiable** from torque data (held at their nominal values): "
+                     f"{', '.join(fit.report.dependent_names)} (section 'Fits').")
+    if fit.code == IdentCode.NONPHYSICAL:
+        lines.append("**The fit is NONPHYSICAL and was not exported** (section 'Fits').")
+    tt, lt = run.config.get("torque_timing"), run.config.get("load_timing")
+    lines.append(f"Timing used: torques `{tt or 'not stated'}`, load `{lt or 'not stated'}` "
+                 "(the log's `torque_timing` / `load_timing`, docs/log-format.md).")
+    return lines
+
+
+def estimate_table(fit, truth_rows_=None) -> list[str]:
+    """The Markdown estimate table of a fit (with the truth columns when given)."""
+    labels = quantity_labels(fit)
+    head = "| quantity | identified coordinate | unit | estimate | std | rel std | 95 % interval |"
+    sep = "|---|---|---|---|---|---|---|"
+    if truth_rows_ is None:
+        head += " nominal |"
+        sep += "---|"
+    else:
+        head += " truth | error | in 95 % CI | structural |"
+        sep += "---|---|---|---|"
+    lines = [head, sep]
+    for k in range(len(fit.names)):
+        words, combo, unit = labels[k]
+        lo, hi = fit.ci95[k]
+        rs = fit.rel_std[k]
+        row = (f"| {_md_cell(words)} | `{_md_cell(combo)}` | {unit} | {fit.theta[k]:.6g} | "
+               f"{fit.std[k]:.3g} | {100 * rs:.2f} % | [{lo:.6g}, {hi:.6g}] |"
+               if np.isfinite(rs) else
+               f"| {_md_cell(words)} | `{_md_cell(combo)}` | {unit} | {fit.theta[k]:.6g} | "
+               f"{fit.std[k]:.3g} | n/a | [{lo:.6g}, {hi:.6g}] |")
+        if truth_rows_ is None:
+            row += f" {_nominal_text(float(fit.nominal[k]))} |"
+        else:
+            r = truth_rows_[k]
+            err = f"{r.error_pct:+.2f} %" if np.isfinite(r.error_pct) else "n/a"
+            st = f"{r.structural:.6g}" if np.isfinite(r.structural) else "n/a"
+            row += (f" {r.truth:.6g} | {err} | {'yes' if r.inside_ci95 else 'no'} | "
+                    f"{st} |")
+        lines.append(row)
+    return lines
+
+
+def _fit_section(fit) -> list[str]:
+    """A fit in Markdown: result line, residuals, estimate table, identifiability in words."""
+    rs = fit.residuals
+    rep = fit.report
+    lines = [f"Result: **{fit.code.name}** ({fit.message}).", "",
+             f"{fit.n_samples} samples; {len(fit.names)} fitted quantities; rank {rep.rank} of "
+             f"{len(rep.names)} linear coordinates; condition number of the scaled base "
+             f"regressor {fit.condition_number:.3g}; iterations {fit.iterations}.", "",
+             "| residual | screw 1 | screw 2 | screw 3 | total |", "|---|---|---|---|---|",
+             "| RMS [N mm] | " + " | ".join(f"{1e3 * x:.3f}" for x in rs.rms) + " | |",
+             "| NRMS | " + " | ".join(f"{100 * x:.2f} %" for x in rs.nrms)
+             + f" | {100 * rs.nrms_total:.2f} % |", ""]
+    lines += estimate_table(fit) + [""]
+    lines += ["'identified coordinate' is what the torque data determine: a base coordinate plus "
+              "the coordinates lumped into it (ident.fit.identifiability); 'nominal' is the "
+              "same combination at the paper's Tables 1-2 (friction: not given by the paper).",
+              ""]
+    if rep.null_descriptions:
+        lines += ["Not identifiable from these data (held at their nominal values):", ""]
+        lines += [f"- {_md_cell(d)}" for d in rep.null_descriptions] + [""]
+    if rep.weak:
+        lines += [f"Weakly excited directions (s/s_max < {rep.weak_rtol:.0e}):", ""]
+        lines += [f"- {_md_cell(d)}" for d in rep.weak] + [""]
+    if rep.notes:
+        lines += ["Structural notes:", ""] + [f"- {_md_cell(d)}" for d in rep.notes] + [""]
+    s = rep.singular_values
+    lines += ["Singular values / s_max: " + ", ".join(f"{x / s[0]:.2e}" for x in s) + ".", ""]
+    return lines
+
+
+def _checks_section(checks) -> list[str]:
+    """The log's consistency checks (``IdentifyRun.checks``) as Markdown, or nothing."""
+    if not checks:
+        return []
+    lines = ["## Consistency checks of the log", ""]
+    tm = checks.get("timing") or {}
+    if tm:
+        lines.append(f"Torque timing used: `{tm.get('torque_timing')}`; load timing used: "
+                     f"`{tm.get('load_timing')}` (docs/log-format.md).")
+        nrms = tm.get("nrms") or {}
+        if nrms:
+            lines += ["", "| torque timing | fit NRMS | |", "|---|---|---|"]
+            for timing, v in nrms.items():
+                mark = "stated" if timing == tm.get("stated", tm.get("torque_timing")) else ""
+                lines.append(f"| {timing} | {100 * float(v):.3f} % | {mark} |")
+            if tm.get("worse_by") is not None:
+                lines += ["", f"The stated timing's residual sum of squares is "
+                          f"{100 * float(tm['worse_by']):+.2f} % against the other's."]
+        if tm.get("warning"):
+            lines += ["", f"**Warning:** {tm['warning']}"]
+        lines.append("")
+    att = checks.get("attitude") or {}
+    if att:
+        lines += ["Measured attitude against the screw angles (slider heights from the screw "
+                  "angles and from the inverse kinematics of each platform's attitude): "
+                  + ("consistent" if att.get("ok") else "INCONSISTENT")
+                  + f" ({att.get('n_checked')} samples checked).", "",
+                  "| attitude of | RMS disagreement screw 1, 2, 3 [mm] | median offset screw 1, "
+                  "2, 3 [mm] |", "|---|---|---|"]
+        rms = np.asarray(att.get("rms_mm", []), dtype=float).reshape(-1, 3)
+        off = np.asarray(att.get("offset_mm", []), dtype=float).reshape(-1, 3)
+        for j in range(min(len(rms), len(off))):
+            lines.append(f"| platform {j + 1} | " + ", ".join(f"{x:.3g}" for x in rms[j])
+                         + " | " + ", ".join(f"{x:+.3g}" for x in off[j]) + " |")
+        if att.get("message"):
+            lines += ["", str(att["message"])]
+        lines.append("")
+    return lines
+
+
+def _cutoff_table(choice) -> list[str]:
+    lines = ["| cutoff [Hz] | CV RMS screw 1 [mN m] | screw 2 | screw 3 | CV NRMS | samples | |",
+             "|---|---|---|---|---|---|---|"]
+    for k, fc in enumerate(choice.candidates):
+        mark = "chosen" if fc == choice.cutoff_hz else ""
+        lines.append(f"| {fc:g} | " + " | ".join(f"{1e3 * v:.2f}" for v in choice.cv_rms[k])
+                     + f" | {100 * choice.cv_nrms[k]:.3f} % | {int(choice.n_samples[k])} | "
+                     f"{mark} |")
+    return lines
+
+
 def _report(run: IdentifyRun, exports: dict) -> str:
     from ident.fit.codes import IdentCode
 
-    lines = ["# hipsim identify", "", f"Log: `{run.config['source']}` "
-             f"(content hash {run.config['log_content_hash'][:16]}..., "
-             f"{run.config['log_cycles']} cycles); model `{run.config['model']}`; derivatives "
-             f"{run.config['derivatives']} at {run.config['cutoff_hz']:g} Hz; "
-             f"{run.config['holdout_cycles']} held-out cycle(s); "
-             f"{run.config['n_fit_samples']} fitted samples.", ""]
-    if run.notes:
-        lines += ["## Notes", ""] + [f"- {n}" for n in run.notes] + [""]
+    lines = ["# hipsim identify", ""]
+    lines += [f"- {h}" for h in headline_lines(run)] + [""]
+    c = run.config
+    lines += ["| input | value |", "|---|---|",
+              f"| log | `{c['source']}` (content hash {c['log_content_hash'][:16]}..., "
+              f"{c['log_cycles']} cycles) |",
+              f"| torque timing / load timing | {c.get('torque_timing') or 'not stated'} / "
+              f"{c.get('load_timing') or 'not stated'} |",
+              f"| inverse model | `{c['model']}` |",
+              f"| derivatives | {c['derivatives']} at {c['cutoff_hz']:g} Hz |",
+              f"| held-out cycles | {c['holdout_cycles']} |",
+              f"| fitted samples | {c['n_fit_samples']} |", ""]
+    notes = list(run.notes)
+    edge = run.cutoff.note() if run.cutoff is not None and hasattr(run.cutoff, "note") else None
+    if edge:
+        notes.append(edge)
+    if notes:
+        lines += ["## Notes", ""] + [f"- {n}" for n in notes] + [""]
+    lines += _checks_section(getattr(run, "checks", None))
     if run.cutoff is not None:
         lines += ["## Derivative cutoff (cross-validation)", "",
                   f"{run.cutoff.folds}; samples as fitted (every screw faster than "
-                  f"{run.config['min_screw_speed_rad_s']:g} rad/s). `ident.workflow.cutoff` "
-                  "explains the trade-off.", "", "```", run.cutoff.table(), "```", ""]
+                  f"{c['min_screw_speed_rad_s']:g} rad/s). `ident.workflow.cutoff` "
+                  "explains the trade-off." + (f" **{edge}.**" if edge else ""), ""]
+        lines += _cutoff_table(run.cutoff) + [""]
     if run.gains is not None:
         g = run.gains
         lines += ["## Torque gains", "",
@@ -267,29 +581,32 @@ def _report(run: IdentifyRun, exports: dict) -> str:
             lines += ["| motor | scale | std |", "|---|---|---|"]
             lines += [f"| {i + 1} | {g.scale[i]:.5f} | {g.std[i]:.5f} |" for i in range(3)]
         else:
-            lines += ["| motor | scale | std | truth (from the log's seed) |", "|---|---|---|---|"]
+            lines += ["| motor | scale | std | truth (the simulator's draw for the log's seed) |",
+                      "|---|---|---|---|"]
             lines += [f"| {i + 1} | {g.scale[i]:.5f} | {g.std[i]:.5f} | "
                       f"{run.gains_truth[i]:.5f} |" for i in range(3)]
         lines.append("")
+    fit0 = run.fits[run.methods[0]]
+    labels0 = quantity_labels(fit0)
     if run.sensitivity is not None and run.sensitivity["cutoffs_hz"]:
         sv = run.sensitivity
-        fit = run.fits[run.methods[0]]
-        cols = " | ".join(f"at {c:g} Hz" for c in sv["cutoffs_hz"])
+        cols = " | ".join(f"at {x:g} Hz" for x in sv["cutoffs_hz"])
         lines += ["## Sensitivity to the derivative cutoff", "",
                   f"{run.methods[0]} refitted at the neighbouring candidate cutoffs (change of "
                   f"each estimate in %, against its std in % at {sv['chosen_hz']:g} Hz). A "
                   "shift larger than the std is processing error the interval does not "
-                  "contain.", "", f"| quantity | {cols} | std | max shift / std |",
-                  "|---|" + "---|" * (len(sv["cutoffs_hz"]) + 2)]
-        for k, n in enumerate(fit.names):
+                  "contain.", "", f"| quantity | identified coordinate | {cols} | std | "
+                  "max shift / std |", "|---|---|" + "---|" * (len(sv["cutoffs_hz"]) + 2)]
+        for k, n in enumerate(fit0.names):
             vals = " | ".join(f"{v:+.2f} %" for v in sv["shift_pct"][n])
-            lines.append(f"| {n} | {vals} | {sv['std_pct'][k]:.2f} % | "
-                         f"{sv['max_shift_over_std'][k]:.2f} |")
+            lines.append(f"| {_md_cell(labels0[k][0])} | `{_md_cell(labels0[k][1])}` | {vals} "
+                         f"| {sv['std_pct'][k]:.2f} % | {sv['max_shift_over_std'][k]:.2f} |")
         lines.append("")
     lines += ["## Validation (NRMS per screw)", "",
               f"'moving': samples with every screw faster than "
-              f"{run.config['reversal_speed_rad_s']:g} rad/s (no velocity reversal).", "",
-              "| method | set | N | NRMS screw 1, 2, 3 | total | NRMS moving | moving share |",
+              f"{c['reversal_speed_rad_s']:g} rad/s (no velocity reversal). "
+              "`validation.png` shows the torques, the residuals and one reversal per screw.",
+              "", "| method | set | N | NRMS screw 1, 2, 3 | total | NRMS moving | moving share |",
               "|---|---|---|---|---|---|---|"]
     for m in run.methods:
         fr = run.fits[m].residuals
@@ -302,26 +619,20 @@ def _report(run: IdentifyRun, exports: dict) -> str:
     lines.append("")
     if run.truth is not None:
         lines += ["## Truth comparison", "",
-                  "truth: the true rig mapped into the fitted structure (slider friction folded "
-                  "into the screw terms); structural: the fitted structure's noise-free limit on "
-                  "the same motion (estimate - structural = data error, structural - truth = "
+                  "truth: the true parameters the log's sidecar carries (`true_params`), "
+                  "mapped into the fitted structure (slider friction folded into the screw "
+                  "terms); structural: the fitted structure's noise-free limit on the same "
+                  "motion (estimate - structural = data error, structural - truth = "
                   "model-structure error).", ""]
         for m in run.methods:
             rows = run.truth[m]
             inside = sum(r.inside_ci95 for r in rows)
-            lines += [f"### {m} ({inside} of {len(rows)} truths inside the 95 % interval)", "",
-                      "| quantity | unit | estimate | std | truth | error | in 95 % CI | "
-                      "structural |", "|---|---|---|---|---|---|---|---|"]
-            for r in rows:
-                lines.append(f"| {r.name} | {r.unit} | {r.estimate:.6g} | {r.std:.3g} | "
-                             f"{r.truth:.6g} | {r.error_pct:+.2f} % | "
-                             f"{'yes' if r.inside_ci95 else 'no'} | {r.structural:.6g} |")
-            lines.append("")
+            lines += [f"### {m} ({inside} of {len(rows)} truths inside the 95 % interval)", ""]
+            lines += estimate_table(run.fits[m], rows) + [""]
     lines += ["## Fits", ""]
     for m in run.methods:
         f = run.fits[m]
-        lines += [f"### {m}", "", f"export: {exports[m]}", "", "```", f.summary_table(), "```",
-                  ""]
+        lines += [f"### {m}", "", f"export: {exports[m]}", ""] + _fit_section(f)
         if f.code == IdentCode.NONPHYSICAL:
             lines += ["This fit is NONPHYSICAL and is not exported (ident.export refuses it). "
                       "Try `--prior-rel-std 0.5`, a higher `--min-screw-speed`, another method, or "
@@ -329,39 +640,101 @@ def _report(run: IdentifyRun, exports: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _plot(run: IdentifyRun, path: Path) -> None:
-    import matplotlib
+def _screw_rates(run: IdentifyRun):
+    """(t (N,) [s], screw rates (N, 3) [rad/s]) of the run's log, or None (not a readable file).
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    For the reversal zoom of ``validation.png``: a reversal is a sign change of a screw rate.
+    """
+    from ident.logs.runlog import read_log
+
+    src = Path(str(run.config.get("source", "")))
+    if not src.is_file():
+        return None
+    try:
+        log = read_log(src)
+    except (ValueError, OSError):
+        return None
+    t = np.asarray(log.t, dtype=np.float64)
+    # 5 ms centred differences: the encoder's quantisation does not make false sign changes
+    k = max(1, int(round(0.005 * float(log.sample_rate))))
+    th = np.asarray(log.theta, dtype=np.float64)
+    rate = np.zeros_like(th)
+    rate[k:-k] = (th[2 * k:] - th[:-2 * k]) / (t[2 * k:] - t[:-2 * k])[:, None]
+    return t, rate
+
+
+def _reversal_zoom(v, i: int, rates, half_s: float = 0.06):
+    """(t0, label) of the zoom on screw i: its worst reversal in set ``v`` (largest |residual|
+    within ``half_s`` of a sign change of its rate), else the largest residual."""
+    r = np.abs(v.measured[:, i] - v.predicted[:, i])
+    if rates is not None:
+        t, rate = rates
+        inside = (t >= v.t[0]) & (t <= v.t[-1])
+        s = np.sign(rate[inside, i])
+        ti = t[inside]
+        flips = ti[1:][(s[1:] * s[:-1] < 0)]
+        if flips.size:
+            worst = max(flips, key=lambda tf: float(np.max(r[np.abs(v.t - tf) <= half_s],
+                                                           initial=0.0)))
+            return float(worst), "worst reversal"
+    return float(v.t[int(np.argmax(r))]), "largest residual (no rate in the log)"
+
+
+def _plot(run: IdentifyRun, path: Path) -> None:
+    """validation.png: per screw the measured and predicted torque of each validation set,
+    the residual beneath it, and a zoom of +-60 ms on one reversal of the held-out set."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
     m0 = run.methods[0]
     sets = run.validation[m0]
     if not sets:
-        fig, ax = plt.subplots(figsize=(6, 2))
+        fig = Figure(figsize=(6, 2))
+        FigureCanvasAgg(fig)
+        ax = fig.subplots()
         ax.text(0.5, 0.5, "no validation data", ha="center", va="center")
         ax.set_axis_off()
         fig.savefig(path, dpi=80)
-        plt.close(fig)
         return
-    fig, axes = plt.subplots(3, len(sets), figsize=(6 * len(sets), 7.5), squeeze=False,
-                             sharex="col")
-    for j, v in enumerate(sets):
+    rates = _screw_rates(run)
+    half = 0.06
+    ncol = len(sets) + 1
+    fig = Figure(figsize=(5.2 * ncol, 12.5), constrained_layout=True)
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(6, ncol, squeeze=False,
+                        gridspec_kw={"height_ratios": [3, 1.6] * 3})
+    colors = {m: f"C{k}" for k, m in enumerate(run.methods)}
+    for j, v in enumerate(sets + [sets[0]]):
+        zoom = j == len(sets)
         for i in range(3):
-            ax = axes[i, j]
-            ax.plot(v.t, 1e3 * v.measured[:, i], lw=0.8, color="0.3", label="measured")
+            top, bot = axes[2 * i, j], axes[2 * i + 1, j]
+            sel = slice(None)
+            if zoom:
+                t0, label = _reversal_zoom(v, i, rates, half)
+                sel = np.abs(v.t - t0) <= half
+            top.plot(v.t[sel], 1e3 * v.measured[sel, i], lw=1.8, color="0.65", label="measured")
             for m in run.methods:
                 vm = next(x for x in run.validation[m] if x.name == v.name)
-                ax.plot(vm.t, 1e3 * vm.predicted[:, i], lw=0.9,
-                        label=f"{m} (NRMS {100 * vm.nrms[i]:.1f} %)")
-            ax.set_ylabel(f"tau{i + 1} [N mm]")
-            ax.legend(fontsize=7, loc="upper right")
-            if i == 0:
-                ax.set_title(v.name)
-        axes[2, j].set_xlabel("t [s]")
-    fig.tight_layout()
+                top.plot(vm.t[sel], 1e3 * vm.predicted[sel, i], lw=0.9, color=colors[m],
+                         label=f"{m} (NRMS {100 * vm.nrms_total:.2f} % over the screws)")
+                bot.plot(vm.t[sel], 1e3 * (vm.measured[sel, i] - vm.predicted[sel, i]), lw=0.7,
+                         color=colors[m])
+            bot.axhline(0.0, color="0.5", lw=0.6)
+            top.set_ylabel(f"tau{i + 1} [N mm]")
+            bot.set_ylabel("residual [N mm]")
+            top.tick_params(labelbottom=False)
+            title = (f"zoom +-{1e3 * half:.0f} ms, {v.name}: screw {i + 1}, {label}" if zoom
+                     else f"{v.name}: screw {i + 1} (NRMS {100 * v.nrms[i]:.1f} %, {m0})")
+            top.set_title(title, fontsize=9)
+            # the legend goes outside the data, below the residual panel of each column
+            if i == 2:
+                handles, labels = top.get_legend_handles_labels()
+                bot.legend(handles, labels, fontsize=7, loc="upper center",
+                           bbox_to_anchor=(0.5, -0.45), ncol=2, frameon=False)
+        axes[5, j].set_xlabel("t [s]")
+    fig.suptitle(f"Measured and predicted motor torque, residual = measured - predicted "
+                 f"(main method {m0})", fontsize=11)
     fig.savefig(path, dpi=90)
-    plt.close(fig)
 
 
 def write_identify_run(run: IdentifyRun, out_dir, force: bool = False) -> dict:

@@ -21,6 +21,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+import numpy as np
+
 from experiments.cli.config import PipelineConfig, config_to_dict, preflight
 from experiments.cli.rundir import build_run_dir, check_run_dir
 
@@ -35,8 +37,11 @@ def check_target(out: Path, force: bool) -> None:
 
 
 def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<defaults>",
-                 say: Callable[[str], None] = print) -> dict:
+                 say: Callable[[str], None] = print, progress: bool = False) -> dict:
     """Run every stage into ``out``; returns the summary dict also saved as pipeline.json.
+
+    ``say`` gets the stage lines; ``progress`` draws the generation's cycle bar on stderr
+    (the CLI passes True only when stderr is a terminal).
 
     Raises:
         ConfigError: the configuration fails the pre-flight checks (before any simulation).
@@ -44,7 +49,6 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
     """
     import ident
     from ctrl.compare import (
-        format_comparison,
         headline,
         load_identified,
         parameter_draws,
@@ -70,7 +74,7 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
         t0 = time.perf_counter()
         say(f"[1/4] generate: {cfg.generate.cycles} cycles of {cfg.generate.profile!r} on the "
             f"simulated rig (friction law {cfg.generate.friction}, seed {cfg.generate.seed})")
-        _generate(cfg, tmp / "data")
+        _generate(cfg, tmp / "data", progress)
         timings["generate_s"] = time.perf_counter() - t0
 
         # 2. identification (+ validation on held-out cycles and another profile)
@@ -136,7 +140,6 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
                                 identified_lugre=lugre if plant.friction_law == "lugre"
                                 else None)
         write_comparison(result, tmp / "compare")
-        comparison_text = format_comparison(result)
         head = headline(result)
         timings["compare_s"] = time.perf_counter() - t0
         timings["total_s"] = time.perf_counter() - t_all
@@ -151,7 +154,7 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
             "headline": {k: v for k, v in head.items() if k != "sentences"},
             "identification": _identification_summary(ident_run),
         }
-        report = _report(cfg, summary, head, ident_run, comparison_text, design)
+        report = _report(cfg, summary, head, ident_run, result, design)
         (tmp / "report.md").write_text(report)
         (tmp / "pipeline.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
         return summary, report
@@ -173,7 +176,7 @@ def _true_plant(cfg: PipelineConfig):
     return default_plant_config(true, friction_law=g.friction, delay=g.delay)
 
 
-def _generate(cfg: PipelineConfig, folder: Path):
+def _generate(cfg: PipelineConfig, folder: Path, progress: bool = False):
     """Stage 1: the synthetic log of the simulated true rig, written into ``folder``."""
     import ident
     from ctrl.rig.generate import generate_log
@@ -191,7 +194,7 @@ def _generate(cfg: PipelineConfig, folder: Path):
     command = cmd_generate.command_line(
         profile=g.profile, cycles=g.cycles, seed=g.seed, friction=g.friction, delay=g.delay,
         ideal_sensors=g.ideal_sensors, true_params=true_params)
-    with cmd_generate.cycle_progress(warmup + g.cycles) as bar:
+    with cmd_generate.cycle_progress(warmup + g.cycles, progress) as bar:
         log = generate_log(plant, sensors, profile, g.cycles, g.seed, skip_cycles=warmup,
                            collector=collector, progress=bar, notes=cmd_generate.NOTES,
                            extra={"generate": {"schema": cmd_generate.SCHEMA,
@@ -229,29 +232,60 @@ def _validation_nrms(run) -> dict:
     return res
 
 
-def _report(cfg, summary, head, ident_run, comparison_text, design) -> str:
+def identification_headline(ident_run) -> str:
+    """One sentence: what was identified and how well (from identify/report.md's headline)."""
+    from experiments.cli.identify_report import WELL_DETERMINED_REL_STD, quantity_labels
+
+    m0 = ident_run.methods[0]
+    fit = ident_run.fits[m0]
+    n = len(fit.names)
+    labels = quantity_labels(fit)
+    weak = [labels[k][0] for k in range(n) if not (np.isfinite(fit.rel_std[k])
+                                                   and fit.rel_std[k] <= WELL_DETERMINED_REL_STD)]
+    held = [v for v in ident_run.validation[m0] if v.name == "held-out"]
+    txt = (f"identification ({m0}, {fit.code.name}): {n - len(weak)} of {n} quantities well "
+           f"determined (std at most {100 * WELL_DETERMINED_REL_STD:g} %)")
+    if weak:
+        txt += "; weak: " + ", ".join(weak)
+    if held:
+        txt += (f"; held-out torque NRMS {100 * held[0].nrms_total:.2f} % "
+                f"({_pct3(held[0].nrms_moving)} away from the reversals)")
+    rr = ident_run.reversal
+    if rr is not None and rr.validation:
+        v_inv = rr.validation.get("inverse model")
+        v_oe = rr.validation.get(rr.structure)
+        if v_oe is not None and v_inv is not None:
+            txt += (f"; {rr.structure} friction at the reversals by output error "
+                    f"({rr.oe.message}): held-out torque simulated in closed loop NRMS "
+                    f"{100 * v_oe.nrms_total:.2f} % (the smooth inverse model alone "
+                    f"{100 * v_inv.nrms_total:.2f} %), largest reversal error "
+                    f"{max(v_oe.reversal_max_pct):.1f} % of the peak torque "
+                    f"({max(v_inv.reversal_max_pct):.1f} %)")
+    return txt
+
+
+def _pct3(a) -> str:
+    return ", ".join(f"{100 * x:.2f} %" for x in np.asarray(a))
+
+
+def _report(cfg, summary, head, ident_run, result, design) -> str:
+    from experiments.cli.compare_report import comparison_tables
+    from experiments.cli.config import config_to_toml
+    from experiments.cli.identify_report import estimate_table
+
     rms = head["rms_deg"]
     lines = ["# hipsim pipeline report", ""]
     lines += ["## Headline", ""]
+    lines.append(f"- {identification_headline(ident_run)}")
     for s in head["sentences"]:
         lines.append(f"- {s}")
-    lines += ["- RMS attitude tracking error [deg]: "
+    lines += ["- RMS attitude error [deg]: "
               + ", ".join(f"{k} {v:.4g}" for k, v in rms.items())]
     t = summary["timings_s"]
     lines += [f"- wall time: {t['total_s']:.1f} s (generate {t['generate_s']:.1f}, identify "
               f"{t['identify_s']:.1f}, export {t['export_s']:.1f}, compare {t['compare_s']:.1f})",
               ""]
     rr = ident_run.reversal
-    if rr is not None and rr.validation:
-        v_inv = rr.validation.get("inverse model")
-        v_oe = rr.validation.get(rr.structure)
-        lines.insert(len(lines) - 1, (
-            f"- identification: {rr.structure} friction at the reversals by output error "
-            f"({rr.oe.message}); held-out torque simulated in closed loop: NRMS "
-            f"{100 * v_oe.nrms_total:.2f} % (smooth inverse model {100 * v_inv.nrms_total:.2f} "
-            f"%), within 50 ms of the reversals at most {100 * max(v_oe.nrms_reversal):.2f} %, "
-            f"largest reversal error {max(v_oe.reversal_max_pct):.1f} % of the peak torque "
-            f"(smooth: {max(v_inv.reversal_max_pct):.1f} %)"))
     lines += ["## Identification", ""]
     if rr is not None and rr.oe is not None:
         lines += [f"Friction structure `{rr.structure}`: the inverse model below (torques "
@@ -259,18 +293,21 @@ def _report(cfg, summary, head, ident_run, comparison_text, design) -> str:
                   "`identify/report.md` has the table, `identify/reversals.png` and "
                   "`identify/friction.png` the figures.", ""]
     for method, fit in ident_run.fits.items():
-        lines += [f"### {method}", "", "```", fit.summary_table(), "```", ""]
+        lines += [f"### {method}: {fit.code.name}", ""] + estimate_table(fit) + [""]
+    lines += ["| method | validation set | NRMS screw 1 | screw 2 | screw 3 |",
+              "|---|---|---|---|---|"]
     for method, sets in _validation_nrms(ident_run).items():
         for name, nrms in sets.items():
-            lines.append(f"- validation NRMS, {method} on {name}: "
-                         + ", ".join(f"{100 * x:.2f} %" for x in nrms) + " (screws 1-3)")
+            lines.append(f"| {method} | {name} | "
+                         + " | ".join(f"{100 * x:.2f} %" for x in nrms) + " |")
     lines += ["", "Details, identifiability in words and the truth comparison: "
               "`identify/report.md`.", ""]
     lines += ["## Controller comparison", "", "Gains (the same for every variant):", "",
-              "```", design.summary(), "```", "", "```", comparison_text, "```", "",
-              "Figures: `compare/tracking_error.png`, `compare/torque.png`; identification "
-              "validation: `identify/validation.png`.", ""]
-    lines += ["## Configuration", "", "```json",
-              json.dumps(summary["config"], indent=2), "```", ""]
+              "```", design.summary(), "```", ""]
+    lines += [ln.replace("## ", "### ", 1) if ln.startswith("## ") else ln
+              for ln in comparison_tables(result)] + [""]
+    lines += ["Figures: `compare/tracking_error.png`, `compare/torque.png`; identification "
+              "validation: `identify/validation.png`; `compare/report.md` has the tables.", ""]
+    lines += ["## Configuration", "", "(`hipsim pipeline --config` reads this back.)", "",
+              "```toml", config_to_toml(cfg).rstrip(), "```", ""]
     return "\n".join(lines)
-

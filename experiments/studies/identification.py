@@ -2,9 +2,13 @@
 
     python -m experiments.studies.identification --out DIR [--seeds 50] [--cycles 20]
         [--noise-levels 0.005 0.02] [--adam-seeds 5] [--gain-error 0]
+        [--executor local|ray] [--address ADDR] [--force]
 
-Exact ISO motion and an exactly right model, so the study measures the estimator; writes
-``results.csv``, ``results.md`` and ``config.json`` into DIR (``docs/identification.md``,
+Exact ISO motion and an exactly right model, so the study measures the estimator. The
+points run as a sweep (the built-in spec ``experiments/sweep/specs/identification.toml``
+with the options above substituted) into ``DIR/sweep`` on either executor, and an
+interrupted study resumes; the study then writes ``results.csv``, ``results.md`` and
+``config.json`` into DIR from the sweep's table (``docs/identification.md``,
 "experiments.studies.identification").
 """
 
@@ -17,114 +21,21 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import NamedTuple
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
+from experiments.sweep.exact import (
+    Z95,
+    Problem,
+    make_problem,
+    mc_least_squares,
+    noisy_torque,
+)
+
 SCHEMA = "hipsim.study_identification/1"
-Z95 = 1.959963984540054
 
-__all__ = ["Problem", "make_problem", "mc_least_squares", "summarise", "adam_vs_ls", "main"]
-
-
-class Problem(NamedTuple):
-    """A noise-free identification problem with an exactly right model (host + jax arrays).
-
-    Attributes:
-        data: IdentData with the noise-free torque; truth: (r,) true base parameters.
-        Ab: (3N, r) scaled base regressor (rows stacked sample-major, screws inner);
-        scales: (r,) column scales; names, units: (r,) base parameter names and units;
-        report: the identifiability report; nominal, spec: the fit's nominal params, spec.
-    """
-
-    data: object
-    truth: np.ndarray
-    Ab: jax.Array
-    scales: np.ndarray
-    names: tuple
-    units: tuple
-    report: object
-    nominal: object
-    spec: object
-
-
-def make_problem(cycles: int = 20, rate_hz: float = 1000.0) -> Problem:
-    """The study's problem: exact ISO motion, true rig in the model structure (docstring)."""
-    import ident
-    from ctrl.rig.true_rig import default_true_params
-    from ident.fit.data import IdentData
-    from ident.fit.driver import identify
-    from ident.fit.solvers import LeastSquares
-    from ident.model.dynamics import torque
-    from ident.model.regressor import coordinate_scales, default_spec, linear_coords, regressor
-    from ident.workflow.identify_run import mapped_truth
-
-    spec = default_spec()
-    nominal = ident.default_params()
-    true = mapped_truth(default_true_params(), spec).replace(screw_stribeck=np.zeros(3))
-    prof = ident.iso14242_walking()
-    t = np.arange(int(round(cycles * prof.period * rate_hz))) / rate_hz
-    q, qd, qdd, load = (np.asarray(v) for v in prof(jnp.asarray(t)))
-    tau = np.asarray(torque(true, q, qd, qdd, load))
-    data = IdentData(q, qd, qdd, load, tau)
-    rep = identify(data, LeastSquares(), nominal=nominal).report  # base columns of this motion
-    Y, tau0 = regressor(nominal, spec, q, qd, qdd, load)
-    scales = coordinate_scales(spec, nominal)[list(rep.base)]
-    Yb = np.asarray(Y)[:, :, list(rep.base)].reshape(-1, len(rep.base))
-    # the torque is linear in the coordinates: Y theta_true = Yb beta_true exactly
-    truth = rep.beta_from_theta(np.asarray(linear_coords(spec, true)))
-    resid = np.abs(np.asarray(tau0).reshape(-1) + Yb @ truth - tau.reshape(-1)).max()
-    if resid > 1e-9 * np.abs(tau).max():
-        raise RuntimeError(f"make_problem: regressor does not reproduce the torque ({resid})")
-    return Problem(data=data, truth=truth, Ab=jnp.asarray(Yb * scales), scales=scales,
-                   names=rep.base_names, units=tuple(rep.units[i] for i in rep.base),
-                   report=rep, nominal=nominal, spec=spec)
-
-
-def noisy_torque(prob: Problem, sigma: float, seeds, gain_error: float = 0.0) -> jax.Array:
-    """(S, N, 3) measured torques of the seeds (module docstring)."""
-    tau = jnp.asarray(prob.data.tau)
-
-    def one(s):
-        k1, k2 = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(0), s))
-        g = gain_error * jax.random.normal(k2, (3,))
-        return (1.0 + g) * tau + sigma * jax.random.normal(k1, tau.shape)
-
-    return jax.vmap(one)(jnp.asarray(seeds))
-
-
-@jax.jit
-def _ls_batch(Ab, scales, y):
-    """beta (S, r), std (S, r), cov_unit (r, r) = (Y_B^T Y_B)^-1 for y (S, 3N)."""
-    Q, R = jnp.linalg.qr(Ab)
-    rinv = jax.scipy.linalg.solve_triangular(R, jnp.eye(R.shape[0]), lower=False)
-    cov_unit = (rinv @ rinv.T) * jnp.outer(scales, scales)
-
-    def one(ys):
-        qty = Q.T @ ys
-        beta = jax.scipy.linalg.solve_triangular(R, qty, lower=False) * scales
-        rss = jnp.sum((Ab @ (beta / scales) - ys) ** 2)
-        s2 = rss / (ys.shape[0] - Ab.shape[1])
-        return beta, jnp.sqrt(s2 * jnp.diag(cov_unit))
-
-    beta, std = jax.vmap(one)(y)
-    return beta, std, cov_unit
-
-
-def mc_least_squares(prob: Problem, sigma: float, seeds, gain_error: float = 0.0):
-    """Vmapped LS over the seeds: (beta (S, r), std (S, r), crb_std (r,))."""
-    tau = noisy_torque(prob, sigma, seeds, gain_error)
-    from ident.model.regressor import regressor
-
-    # y = tau - tau0; tau0 is the torque at zero coordinates (the part not fitted)
-    d = prob.data
-    _, tau0 = regressor(prob.nominal, prob.spec, d.q, d.qd, d.qdd, d.load)
-    y = (tau - tau0[None]).reshape(tau.shape[0], -1)
-    beta, std, cov_unit = _ls_batch(prob.Ab, jnp.asarray(prob.scales), y)
-    crb = sigma * np.sqrt(np.diag(np.asarray(cov_unit)))
-    return np.asarray(beta), np.asarray(std), crb
+__all__ = ["Problem", "make_problem", "mc_least_squares", "noisy_torque", "summarise",
+           "adam_vs_ls", "study_spec", "main"]
 
 
 def summarise(prob: Problem, beta, std, crb) -> list[dict]:
@@ -183,7 +94,56 @@ def _md(rows) -> str:
     return "\n".join(out) + "\n"
 
 
+def study_spec(seeds: int = 50, cycles: int = 20, noise_levels=(0.005, 0.02),
+               gain_error: float = 0.0, adam_seeds: int = 5) -> str:
+    """TOML text of the study's sweep: the built-in spec with these values.
+
+    With the defaults it is the built-in spec itself (same hash), so ``hipsim sweep
+    builtin:identification`` computes the same table.
+    """
+    import tomllib
+
+    from experiments.sweep.spec import builtin_spec_path, to_toml
+
+    d = tomllib.loads(builtin_spec_path("identification").read_text(encoding="utf-8"))
+    ls, adam = d["grid"]
+    for g, n in ((ls, seeds), (adam, adam_seeds)):
+        g.update(torque_noise=[float(x) for x in noise_levels],
+                 torque_gain_error=[float(gain_error)], cycles=[int(cycles)],
+                 seed={"range": [0, int(n)]})
+    d["grid"] = [ls, adam] if adam_seeds else [ls]
+    d["run"]["batch"] = int(seeds)  # all seeds of a noise level in one vmapped LS call
+    return to_toml(d)
+
+
+def _from_table(table, prob: Problem, method: str, sigma: float):
+    """(seeds, beta (S, r), std (S, r), crb (r,), codes, times) of one method and noise."""
+    from experiments.sweep.tasks import column_name
+
+    cols = {c: table.column(c).to_pylist() for c in table.column_names}
+    idx = [i for i in range(table.num_rows)
+           if cols["method"][i] == method and cols["torque_noise"][i] == sigma]
+    idx.sort(key=lambda i: cols["seed"][i])
+    bad = [cols["error"][i] for i in idx if cols["status"][i] != "ok"]
+    if bad:
+        raise RuntimeError(f"{len(bad)} {method} point(s) at {sigma:g} N m failed: {bad[0]}")
+
+    def mat(prefix):
+        return np.array([[cols[column_name(prefix, n)][i] for n in prob.names] for i in idx])
+
+    return ([cols["seed"][i] for i in idx], mat("est"), mat("std"), mat("crb")[0],
+            [cols["fit_code"][i] for i in idx],
+            np.array([cols.get("time_identify_s", [np.nan] * table.num_rows)[i]
+                      for i in idx]))
+
+
 def main(argv=None) -> int:
+    from experiments.sweep.runner import run_sweep
+    from experiments.sweep.spec import parse_spec
+    from ident.core.atomic import atomic_write_text
+    from ident.fit.driver import identify
+    from ident.fit.solvers import LeastSquares
+
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", required=True, type=Path)
     ap.add_argument("--seeds", type=int, default=50)
@@ -193,59 +153,85 @@ def main(argv=None) -> int:
     ap.add_argument("--gain-error", type=float, default=0.0,
                     help="per-run, per-motor torque gain error std [1] (drives: 0.01)")
     ap.add_argument("--adam-seeds", type=int, default=5)
-    ap.add_argument("--force", action="store_true")
+    ap.add_argument("--executor", choices=("local", "ray"), default="local")
+    ap.add_argument("--address", default=None, help="with --executor ray: an existing cluster")
+    ap.add_argument("--force", action="store_true",
+                    help="replace a study of other options in --out")
     args = ap.parse_args(argv)
-    if args.seeds < 3 or args.cycles < 1 or args.adam_seeds < 0:
-        raise SystemExit("--seeds >= 3, --cycles >= 1, --adam-seeds >= 0 expected")
-    if args.out.exists() and not args.force:
-        raise SystemExit(f"{args.out} exists; pass --force to replace it")
+    if args.seeds < 3 or args.cycles < 1 or not 0 <= args.adam_seeds <= args.seeds:
+        raise SystemExit("--seeds >= 3, --cycles >= 1, 0 <= --adam-seeds <= --seeds expected")
+    _check_out(args.out)
     t0 = time.perf_counter()
+    text = study_spec(args.seeds, args.cycles, args.noise_levels, args.gain_error,
+                      args.adam_seeds)
+    spec = parse_spec(text, "experiments.studies.identification")
+    args.out.mkdir(parents=True, exist_ok=True)
+    res = run_sweep(spec, args.out / "sweep", executor=args.executor, address=args.address,
+                    force=args.force)
+    timings = {"sweep_s": time.perf_counter() - t0}
     prob = make_problem(args.cycles)
-    timings = {"problem_s": time.perf_counter() - t0}
-    seeds = np.arange(args.seeds)
     rows, checks = [], {}
     for sigma in args.noise_levels:
-        t0 = time.perf_counter()
-        beta, std, crb = mc_least_squares(prob, sigma, seeds, args.gain_error)
-        timings[f"ls_vmap_{sigma:g}_s"] = time.perf_counter() - t0
+        _, beta, std, crb, _, _ = _from_table(res.table, prob, "ls", sigma)
         rows += [{"noise_Nm": sigma, "method": "ls", **r}
                  for r in summarise(prob, beta, std, crb)]
         if args.adam_seeds:
-            t0 = time.perf_counter()
-            a = adam_vs_ls(prob, sigma, seeds[: args.adam_seeds], args.gain_error)
-            timings[f"adam_{sigma:g}_s"] = time.perf_counter() - t0
+            seeds, est, est_std, _, codes, times = _from_table(res.table, prob, "adam", sigma)
             # the library's LS on the same seeds must equal the vmapped one
+            tau = np.asarray(noisy_torque(prob, sigma, seeds, args.gain_error))
+            ls = np.array([identify(prob.data._replace(tau=tau[k]), LeastSquares(),
+                                    nominal=prob.nominal).theta for k in range(len(seeds))])
             checks[f"ls_vmap_vs_identify_max_rel_{sigma:g}"] = float(np.max(
-                np.abs(a["ls"] - beta[: args.adam_seeds]) / crb))
+                np.abs(ls - beta[: args.adam_seeds]) / crb))
             rows += [{"noise_Nm": sigma, "method": "adam", **r}
-                     for r in summarise(prob, a["est"], a["std"], crb)]
+                     for r in summarise(prob, est, est_std, crb)]
             checks[f"adam_minus_ls_over_crb_max_{sigma:g}"] = float(
-                np.max(np.abs(a["est"] - a["ls"]) / crb))
-            checks[f"adam_codes_{sigma:g}"] = sorted(set(a["codes"]))
-            checks[f"adam_time_per_fit_{sigma:g}_s"] = float(a["times"].mean())
-    args.out.mkdir(parents=True, exist_ok=True) if args.force else args.out.mkdir(parents=True)
+                np.max(np.abs(est - ls) / crb))
+            checks[f"adam_codes_{sigma:g}"] = sorted(set(codes))
+            checks[f"adam_time_per_fit_{sigma:g}_s"] = float(times.mean())
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=_COLS, lineterminator="\n")
     w.writeheader()
     for r in rows:
         w.writerow({k: r[k] for k in _COLS})
-    (args.out / "results.csv").write_text(buf.getvalue(), encoding="utf-8")
+    atomic_write_text(args.out / "results.csv", buf.getvalue(), overwrite=True)
     md = ["# Identification accuracy (Monte Carlo)", "",
           f"{args.seeds} seeds (adam: first {args.adam_seeds}), {args.cycles} cycles of ISO "
           f"14242-1 at 1 kHz, model exactly right, gain error {args.gain_error:g}. CRB = sigma "
           "(Y_B^T Y_B)^-1/2 with the true sigma.", "", _md(rows), "## Checks", "",
           "```", json.dumps(checks, indent=2), "```", ""]
-    (args.out / "results.md").write_text("\n".join(md), encoding="utf-8")
+    atomic_write_text(args.out / "results.md", "\n".join(md), overwrite=True)
     cfg = {"schema": SCHEMA, **{k: (str(v) if isinstance(v, Path) else v)
                                 for k, v in vars(args).items()},
            "what_varies_per_seed": "torque noise sigma e_s (iid N(0,1) per sample and screw) "
            "and, if gain_error > 0, a per-motor gain (1 + g_s); motion, load and the noise-free "
            "torque are fixed", "timings": timings, "checks": checks,
-           "command": "python -m experiments.studies.identification " + " ".join(sys.argv[1:])}
-    (args.out / "config.json").write_text(json.dumps(cfg, indent=2) + "\n", encoding="utf-8")
+           "sweep": {"folder": str(args.out / "sweep"), "spec_hash": spec.hash,
+                     "points": res.n_points, "run_now": res.n_run, "wall_s": res.wall_s},
+           "command": "python -m experiments.studies.identification "
+                      + " ".join(sys.argv[1:] if argv is None else argv)}
+    atomic_write_text(args.out / "config.json", json.dumps(cfg, indent=2) + "\n",
+                      overwrite=True)
     print(_md(rows))
     print(json.dumps(checks, indent=2))
     return 0
+
+
+def _check_out(out: Path) -> None:
+    """Refuse a folder that is neither new, empty, nor an earlier run of this study."""
+    if not out.exists():
+        return
+    if not out.is_dir():
+        raise SystemExit(f"{out} exists and is not a directory")
+    if not any(out.iterdir()) or (out / "sweep" / "sweep.json").is_file():
+        return
+    try:
+        ok = json.loads((out / "config.json").read_text(encoding="utf-8"))["schema"] == SCHEMA
+    except (OSError, ValueError, KeyError, TypeError):
+        ok = False
+    if not ok:
+        raise SystemExit(f"{out} exists and is not a study_identification folder; choose "
+                         "another --out")
 
 
 if __name__ == "__main__":  # pragma: no cover

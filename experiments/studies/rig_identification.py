@@ -1,11 +1,14 @@
 """Identification accuracy on the simulated rig's logs: Monte Carlo over run seeds.
 
     python -m experiments.studies.rig_identification --out DIR [--seeds 20] [--cycles 20]
-        [--force]
+        [--executor local|ray] [--address ADDR] [--force]
 
 Per seed the simulated rig is driven, logged and identified as ``hipsim identify`` does by
-default (``ident.identify_log``); writes ``results.csv``, ``results.md`` and ``config.json``
-into DIR (``docs/identification.md``, "experiments.studies.rig_identification").
+default (``ident.identify_log``). The seeds run as a sweep (the built-in spec
+``experiments/sweep/specs/rig_identification.toml`` with the options substituted) into
+``DIR.sweep`` beside DIR, on either executor, and an interrupted study resumes there; then
+``results.csv``, ``results.md`` and ``config.json`` are written into DIR
+(``docs/identification.md``, "experiments.studies.rig_identification").
 """
 
 from __future__ import annotations
@@ -23,61 +26,62 @@ import numpy as np
 
 SCHEMA = "hipsim.study_rig_identification/1"
 
-__all__ = ["run_seed", "summarise", "main"]
+__all__ = ["run_seed", "seed_result", "study_spec", "summarise", "main"]
 
 _COLS = ["name", "unit", "truth", "bias_pct", "spread_pct", "spread_corrected_pct",
          "std_noise_pct", "efficiency", "coverage_stated", "coverage_noise_only"]
 
 
-def run_seed(seed: int, cycles: int, prep=None) -> dict:
-    """Simulate, log and identify one seed; the per-parameter records and the gains.
+def study_spec(seeds: int = 20, cycles: int = 20) -> str:
+    """TOML text of the study's sweep (the built-in spec itself with the defaults)."""
+    import tomllib
 
-    Args:
-        seed: run seed (sensor noise, gain errors, hydraulic noise).
-        cycles: logged ISO cycles (after one warm-up).
-        prep: :class:`ident.workflow.prepare.PrepConfig` of both fits (default: the
-            ``hipsim identify`` defaults).
+    from experiments.sweep.spec import builtin_spec_path, to_toml
+
+    d = tomllib.loads(builtin_spec_path("rig_identification").read_text(encoding="utf-8"))
+    d["grid"].update(cycles=[int(cycles)], seed={"range": [0, int(seeds)]})
+    return to_toml(d)
+
+
+def seed_result(row: dict) -> dict:
+    """One sweep row (``experiments.sweep``, this study's spec) as the per-seed record.
 
     Returns:
-        Plain dict: ``seed``, ``rows`` (per base parameter), ``gain_z``, ``common_factor``,
-        ``cutoff_hz``, ``heldout_nrms``.
+        Plain dict: ``seed``, ``rows`` (per base parameter: name, unit, truth, estimate,
+        corrected = estimate / common factor, std_stated, std_noise, inside_stated,
+        inside_noise), ``gain_z``, ``common_factor``, ``cutoff_hz``, ``heldout_nrms``.
+
+    Raises:
+        RuntimeError: the row records an error.
     """
-    import dataclasses
+    from experiments.sweep.tasks import column_name
 
-    import jax
-
-    import ident
-    from ctrl.rig.closed_loop import n_steps_of, run_sensor_errors, simulate, to_runlog
-    from ctrl.rig.sensors import SensorConfig
-    from ctrl.rig.true_rig import default_collector, default_plant_config
-
-    profile = ident.iso14242_walking()
-    plant = default_plant_config()
-    sensors = SensorConfig.default()
-    ctl = default_collector(profile)
-    key = jax.random.PRNGKey(seed)
-    sim = jax.device_get(simulate(plant, ctl, profile, cycles + 1, key, sensors,
-                                  chunk_steps=n_steps_of(profile, 1)))
-    log = to_runlog(sim, profile, seed=seed, plant_cfg=plant, sensor_cfg=sensors,
-                    controller_name=ctl.name, skip_cycles=1)
-    prep = ident.PrepConfig() if prep is None else prep
-    stated = ident.identify_log(log, prep=prep)
-    noise = ident.identify_log(log, prep=dataclasses.replace(
-        prep, cutoff_hz=stated.config["cutoff_hz"], torque_calibration_std=0.0))
-    g = np.asarray(run_sensor_errors(sensors, key).torque_gain)
-    k = 1.0 / np.mean(1.0 / (1.0 + g))
-    s = 1.0 / (1.0 + g)
-    gains_truth = s / s.mean()  # the mean-one torque scales the seed drew
+    if row["status"] != "ok":
+        raise RuntimeError(f"seed {row['seed']}: {row['error']}")
+    k = row["common_factor"]
     rows = []
-    for a, b in zip(stated.truth["wls"], noise.truth["wls"], strict=True):
-        assert a.name == b.name
-        rows.append({"name": a.name, "unit": a.unit, "truth": a.truth, "estimate": a.estimate,
-                     "corrected": a.estimate / k, "std_stated": a.std, "std_noise": b.std,
-                     "inside_stated": a.inside_ci95, "inside_noise": b.inside_ci95})
-    gz = (stated.gains.scale - gains_truth) / stated.gains.std
-    return {"seed": seed, "rows": rows, "gain_z": gz.tolist(), "common_factor": float(k),
-            "cutoff_hz": float(stated.config["cutoff_hz"]),
-            "heldout_nrms": float(stated.validation["wls"][0].nrms_total)}
+    for name, unit in zip(row["quantity_names"], row["quantity_units"], strict=True):
+        def c(prefix, name=name):
+            return row[column_name(prefix, name)]
+
+        rows.append({"name": name, "unit": unit, "truth": c("truth"), "estimate": c("est"),
+                     "corrected": c("est") / k, "std_stated": c("std"),
+                     "std_noise": c("std_noise"), "inside_stated": c("in95"),
+                     "inside_noise": c("in95_noise")})
+    return {"seed": row["seed"], "rows": rows,
+            "gain_z": [row[f"gain_z_{i}"] for i in (1, 2, 3)], "common_factor": float(k),
+            "cutoff_hz": float(row["cutoff_hz"]), "heldout_nrms": float(row["heldout_nrms"])}
+
+
+def run_seed(seed: int, cycles: int) -> dict:
+    """Simulate, log and identify one seed in this process (:func:`seed_result` of its row)."""
+    from experiments.sweep.spec import expand, parse_spec
+    from experiments.sweep.tasks import run_task
+
+    spec = parse_spec(study_spec(seed + 1, cycles), "rig_identification")
+    p = expand(spec)[seed]
+    row = run_task(spec.settings(), [{"index": p.index, "key": p.key, "axes": p.axes}])[0]
+    return seed_result(row)
 
 
 def summarise(results: list[dict]) -> list[dict]:
@@ -113,24 +117,34 @@ def _md(rows: list[dict]) -> str:
 
 def main(argv=None) -> int:
     from experiments.cli.rundir import build_run_dir, check_run_dir
+    from experiments.sweep.runner import run_sweep
+    from experiments.sweep.spec import parse_spec
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--out", required=True, type=Path)
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--cycles", type=int, default=20)
+    ap.add_argument("--executor", choices=("local", "ray"), default="local")
+    ap.add_argument("--address", default=None, help="with --executor ray: an existing cluster")
     ap.add_argument("--force", action="store_true")
     args = ap.parse_args(argv)
     if args.seeds < 3 or args.cycles < 4:
         raise SystemExit("--seeds >= 3 and --cycles >= 4 expected")
     check_run_dir(args.out, args.force, "config.json", SCHEMA, "study_rig_identification")
     t0 = time.perf_counter()
-    results = []
-    for s in range(args.seeds):
-        results.append(run_seed(s, args.cycles))
-        print(f"seed {s}: cutoff {results[-1]['cutoff_hz']:g} Hz, held-out NRMS "
-              f"{100 * results[-1]['heldout_nrms']:.2f} %, gain z "
-              f"{np.round(results[-1]['gain_z'], 2).tolist()}  "
-              f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr)
+    spec = parse_spec(study_spec(args.seeds, args.cycles), "rig_identification")
+    sweep_dir = args.out.with_name(args.out.name + ".sweep")
+    res = run_sweep(spec, sweep_dir, executor=args.executor, address=args.address,
+                    force=args.force)
+    table = res.table
+    cols = table.column_names
+    results = [seed_result(dict(zip(cols, vals, strict=True)))
+               for vals in zip(*(table.column(c).to_pylist() for c in cols), strict=True)]
+    results.sort(key=lambda r: r["seed"])
+    for r in results:
+        print(f"seed {r['seed']}: cutoff {r['cutoff_hz']:g} Hz, held-out NRMS "
+              f"{100 * r['heldout_nrms']:.2f} %, gain z {np.round(r['gain_z'], 2).tolist()}",
+              file=sys.stderr)
     rows = summarise(results)
     gz = np.array([r["gain_z"] for r in results])
     gains = {"gain_z_rms": float(np.sqrt(np.mean(gz**2))),
@@ -155,6 +169,8 @@ def main(argv=None) -> int:
         (tmp / "results.md").write_text("\n".join(md), encoding="utf-8")
         cfg = {"schema": SCHEMA, "seeds": args.seeds, "cycles": args.cycles,
                "elapsed_s": time.perf_counter() - t0, "gains": gains,
+               "sweep": {"folder": str(sweep_dir), "spec_hash": spec.hash,
+                         "points": res.n_points, "run_now": res.n_run, "wall_s": res.wall_s},
                "per_seed": [{k: v for k, v in r.items() if k != "rows"} for r in results],
                "command": "python -m experiments.studies.rig_identification "
                           + " ".join(sys.argv[1:] if argv is None else argv)}

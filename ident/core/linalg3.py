@@ -3,6 +3,16 @@
 Array functions act on the last two axes and broadcast over leading ones; the component-form
 helpers (:func:`tcross`, :func:`tdot`, :func:`sincos`, :func:`fuse_outputs`,
 :func:`broadcast_constants`) serve the hot paths. See docs/model.md, section "Numerics".
+
+JAX versions. :func:`fuse_outputs` and :func:`broadcast_constants` are two custom primitives,
+which need JAX's primitive-extension interface (``jax.extend.core.Primitive`` and the rule
+tables of ``jax.interpreters.ad``, ``batching``, ``mlir``), an interface JAX does not promise
+to keep. Both are identities, so they only change speed and program size, never values:
+where that interface is missing or refuses the registration, :data:`CUSTOM_PRIMITIVES` is
+False and both fall back to :func:`fuse_outputs_reference` /
+:func:`broadcast_constants_reference` (plain broadcasts, every JAX transformation by
+construction). pyproject bounds ``jax`` below the next minor release after the one the tests
+ran on (``tests/core/test_linalg3_versions.py`` checks both paths against each other).
 """
 
 from __future__ import annotations
@@ -10,12 +20,21 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 from jax import lax
-from jax.extend.core import Primitive
-from jax.interpreters import ad, batching, mlir
+
+try:  # JAX's primitive-extension interface (see the module docstring)
+    from jax.extend.core import Primitive
+    from jax.interpreters import ad, batching, mlir
+
+    _EXTENSION_API = all(hasattr(m, a) for m, a in (
+        (ad, "Zero"), (ad, "primitive_jvps"), (ad, "primitive_transposes"),
+        (batching, "primitive_batchers"), (mlir, "register_lowering"), (mlir, "lower_fun")))
+except ImportError:  # pragma: no cover - depends on the JAX version
+    _EXTENSION_API = False
 
 __all__ = [
     "det3", "adj3", "inv3", "solve3", "cross", "skew", "matmul", "matvec",
     "tcross", "tdot", "sincos", "fuse_outputs", "broadcast_constants",
+    "fuse_outputs_reference", "broadcast_constants_reference", "CUSTOM_PRIMITIVES",
 ]
 
 
@@ -199,10 +218,31 @@ def _register(prim, lowering):
         prim.bind(*_batched_front(args, dims)), [0] * len(args))
 
 
-_fuse_p = Primitive("fuse_outputs")
-_bcast_p = Primitive("broadcast_constants")
-_register(_fuse_p, _fuse_lowered)
-_register(_bcast_p, lambda *xs: list(xs))
+def fuse_outputs_reference(*xs):
+    """:func:`fuse_outputs` without the custom primitive: the inputs broadcast to their common
+    shape, as a tuple (the same values; XLA may then recompute shared subexpressions)."""
+    arrays = [jnp.asarray(x) for x in xs]
+    shape = jnp.broadcast_shapes(*(x.shape for x in arrays))
+    return tuple(jnp.broadcast_to(x, shape) for x in arrays)
+
+
+def broadcast_constants_reference(shape, *xs):
+    """:func:`broadcast_constants` without the custom primitive: plain broadcasts to ``shape``."""
+    return tuple(jnp.broadcast_to(jnp.asarray(x), shape) for x in xs)
+
+
+CUSTOM_PRIMITIVES = False
+"""True when :func:`fuse_outputs` and :func:`broadcast_constants` use the custom primitives;
+False when this JAX lacks the interface (then they are the ``*_reference`` forms)."""
+if _EXTENSION_API:
+    try:
+        _fuse_p = Primitive("fuse_outputs")
+        _bcast_p = Primitive("broadcast_constants")
+        _register(_fuse_p, _fuse_lowered)
+        _register(_bcast_p, lambda *xs: list(xs))
+        CUSTOM_PRIMITIVES = True
+    except (AttributeError, TypeError):  # pragma: no cover - depends on the JAX version
+        CUSTOM_PRIMITIVES = False
 
 
 def broadcast_constants(shape, *xs):
@@ -214,6 +254,8 @@ def broadcast_constants(shape, *xs):
     XLA recomputing the whole backward pass once per parameter inside each sum (a smaller
     program and a shorter compile for ``jax.grad`` of a torque loss).
     """
+    if not CUSTOM_PRIMITIVES:
+        return broadcast_constants_reference(shape, *xs)
     return tuple(_bcast_p.bind(*(jnp.broadcast_to(jnp.asarray(x), shape) for x in xs)))
 
 
@@ -229,6 +271,8 @@ def fuse_outputs(*xs):
     them in every consumer loop). A linear primitive: jit, vmap, jvp, vjp and higher
     derivatives all work (tangents and cotangents pass through it too).
     """
+    if not CUSTOM_PRIMITIVES:
+        return fuse_outputs_reference(*xs)
     arrays = [jnp.asarray(x) for x in xs]
     shape = jnp.broadcast_shapes(*(x.shape for x in arrays))
     return tuple(_fuse_p.bind(*(jnp.broadcast_to(x, shape) for x in arrays)))

@@ -47,6 +47,7 @@ import numpy as np
 import yaml
 
 from ident.core.atomic import atomic_write_text
+from ident.core.errors import input_boundary
 from ident.core.version import software_info
 from ident.fit.codes import IdentCode
 from ident.fit.feedforward import FEEDFORWARD_HEADER, feedforward_table
@@ -202,6 +203,11 @@ def load_fit(path) -> tuple[Params, FitRecord]:
         FitFileError: malformed or inconsistent file (names the file and the entry).
     """
     path = Path(path)
+    with input_boundary(lambda detail: FitFileError(f"{path}: fit file {detail}")):
+        return _load_fit(path)
+
+
+def _load_fit(path: Path) -> tuple[Params, FitRecord]:
     try:
         text = path.read_text(encoding="utf-8")
     except FileNotFoundError:

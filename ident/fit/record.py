@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ident.core.errors import HipsimInputError
 from ident.fit.codes import IdentCode
 from ident.model.params import Params
 from ident.model.params_io import ParamsFileError, check_keys, numeric_array, params_from_json_dict
@@ -48,7 +49,7 @@ _KEYS = {
 }
 
 
-class FitFileError(ValueError):
+class FitFileError(HipsimInputError):
     """A fit export is malformed or inconsistent (the message names file and entry)."""
 
 
@@ -119,6 +120,9 @@ def _spec_from(src, d) -> IdentSpec:
 def fit_from_dict(d, source: str = "<dict>") -> tuple[Params, FitRecord]:
     """Validate an export document and return ``(params, record)`` (see :func:`load_fit`)."""
     src = source
+    if isinstance(d, dict) and "schema" in d and d["schema"] != FIT_SCHEMA:  # before the keys
+        raise _err(src, "schema", f"expected {FIT_SCHEMA!r} (an identification export), got "
+                   f"{d['schema']!r}")
     _keys(src, "top level", d, _TOP)
     if d["schema"] != FIT_SCHEMA:
         raise _err(src, "schema", f"expected {FIT_SCHEMA!r}, got {d['schema']!r}")

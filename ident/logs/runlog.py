@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ident.core.atomic import new_temp_file
+from ident.core.errors import input_boundary
 from ident.core.jsonfile import read_json
 from ident.logs.validate import (
     COLUMNS,
@@ -34,6 +35,7 @@ from ident.logs.validate import (
     check_header,
     check_meta,
     check_values,
+    table_hash,
 )
 
 __all__ = [
@@ -94,7 +96,7 @@ def make_meta(profile_name: str, period_s: float | None, *, source: str,
               sample_rate_hz: float = 1000.0, seed: int | None = None,
               true_params: dict | None = None, notes: str = "",
               extra: dict | None = None, profile_extra: dict | None = None,
-              torque_timing: str = "period", load_timing: str = "instant") -> dict:
+              torque_timing: str | None = None, load_timing: str | None = None) -> dict:
     """The sidecar keys a caller chooses; RunLog fills in the derived ones.
 
     Args:
@@ -109,12 +111,29 @@ def make_meta(profile_name: str, period_s: float | None, *, source: str,
         profile_extra: more keys of the ``profile`` object (e.g. ``{"load_scale": 1.0}``).
         torque_timing: ``"period"`` (row k = mean torque over [t_k, t_k + 1/rate)) or
             ``"instant"`` (sampled at t_k); see ``ident.logs.validate.TORQUE_TIMINGS``.
+            Required unless ``source`` is ``"synthetic"`` (hipsim's simulator: default
+            ``"period"``).
         load_timing: ``"instant"`` (load cell sampled at t_k) or ``"period"`` (the load held
-            over [t_k, t_k + 1/rate)); see ``ident.logs.validate.LOAD_TIMINGS``.
+            over [t_k, t_k + 1/rate)); see ``ident.logs.validate.LOAD_TIMINGS``. Required
+            unless ``source`` is ``"synthetic"`` (default ``"instant"``).
 
     Returns:
         A dict for ``RunLog(meta=...)``.
+
+    Raises:
+        LogFormatError: kind ``"sidecar_timing"``, a timing key not given for a log that
+            does not come from hipsim's simulator.
     """
+    missing = [k for k, v in (("torque_timing", torque_timing), ("load_timing", load_timing))
+               if v is None]
+    if missing and source != "synthetic":
+        raise LogFormatError("make_meta", f"{missing} not given: a log that does not come "
+                             "from hipsim's simulator must state when its torques and loads "
+                             "were sampled ('period': the mean over the sample interval, "
+                             "'instant': sampled at t_k); see docs/log-format.md",
+                             kind="sidecar_timing")
+    torque_timing = "period" if torque_timing is None else torque_timing
+    load_timing = "instant" if load_timing is None else load_timing
     return {
         "sample_rate_hz": float(sample_rate_hz),
         "profile": {**(profile_extra or {}), "name": profile_name,
@@ -180,9 +199,11 @@ class RunLog:
             raise ValueError(f"RunLog: need at least 2 samples, got {n}")
         try:
             meta = json.loads(_canonical_json(dict(self.meta)))
-        except (TypeError, ValueError) as err:
-            raise ValueError(f"RunLog.meta: not plain JSON ({err})") from None
+        except (TypeError, ValueError, RecursionError) as err:
+            raise LogFormatError("RunLog.meta", f"not plain JSON ({type(err).__name__}: "
+                                 f"{str(err)[:200]})", kind="sidecar_invalid") from None
         meta.setdefault("n_samples", int(n))
+        meta["table_sha256"] = table_hash(self._columns_view())  # derived, like n_samples
         meta = check_meta(meta, "RunLog.meta", fill=True)
         if meta["n_samples"] != n:
             raise LogFormatError("RunLog.meta", f"n_samples = {meta['n_samples']} but the "
@@ -193,6 +214,9 @@ class RunLog:
         object.__setattr__(self, "meta", {k: meta[k] for k in SIDECAR_KEYS})
 
     # --------------------------------------------------------------------------- columns
+
+    def _columns_view(self) -> dict[str, np.ndarray]:
+        return {c: getattr(self, f)[(slice(None), *idx)] for c, (f, idx) in _FIELD_OF.items()}
 
     def column(self, name: str) -> np.ndarray:
         """One table column, (N,) float64, read-only; ``name`` from :data:`COLUMNS`."""
@@ -247,7 +271,11 @@ class RunLog:
         if period is None:
             period = self.meta["profile"]["period_s"]
             if period is None:
-                raise ValueError("this log's profile has period_s = null: pass period=")
+                raise LogFormatError(
+                    "RunLog.meta", "the sidecar's profile.period_s is null (a non-periodic "
+                    "run), so the log has no cycles; set profile.period_s [s] in the sidecar "
+                    "(for a TDMS import: the mapping's profile.period_s)",
+                    kind="sidecar_invalid")
         period = float(period)
         if not (np.isfinite(period) and period > 0):
             raise ValueError(f"period: expected a positive number of seconds, got {period}")
@@ -418,6 +446,10 @@ def write_log(log: RunLog, path, format: str | None = None, overwrite: bool = Fa
             if p.exists():
                 raise FileExistsError(f"{p} already exists; pass overwrite=True to replace it")
     folder = table.parent if str(table.parent) else Path(".")
+    if not folder.is_dir():
+        raise FileNotFoundError(f"{table}: the folder {folder} does not exist"
+                                + (" (it is a file)" if folder.exists() else "")
+                                + "; create it first")
     tmps: list[str] = []
     placed = None
     try:
@@ -449,8 +481,9 @@ def write_log(log: RunLog, path, format: str | None = None, overwrite: bool = Fa
 
 # ------------------------------------------------------------------------------- reading
 
+# ASCII digits only: Python's float() also takes other scripts' digits, which a table must not
 _NUMBER = re.compile(r"^\s*[+-]?(?:(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|nan|inf|infinity)\s*$",
-                     re.IGNORECASE)
+                     re.IGNORECASE | re.ASCII)
 
 
 def _read_csv(path: Path) -> tuple[list[str], np.ndarray]:
@@ -499,10 +532,14 @@ def _read_parquet(path: Path) -> tuple[list[str], np.ndarray]:
 
     try:
         table = pq.read_table(path)
+        names = list(table.column_names)
+    except UnicodeDecodeError as err:
+        raise LogFormatError(path, f"a column name is not UTF-8 text (byte {err.start}: "
+                             f"{err.object[max(0, err.start - 8):err.end + 8]!r}); expected the "
+                             "column names of docs/log-format.md", kind="non_numeric") from None
     except (pa.ArrowException, OSError) as err:
         raise LogFormatError(path, f"not a readable Parquet file ({err})",
                              kind="non_numeric") from None
-    names = list(table.column_names)
     check_header(names, path)
     data = np.empty((table.num_rows, len(names)))
     for j, name in enumerate(names):
@@ -528,37 +565,67 @@ def _read_parquet(path: Path) -> tuple[list[str], np.ndarray]:
 def _resolve_existing(path) -> Path:
     p = Path(path)
     if p.suffix in FORMATS:
+        if p.is_dir():
+            raise LogFormatError(p, "is a folder; expected a log table file (.csv or "
+                                 ".parquet)", kind="not_a_file")
         if not p.exists():
             raise FileNotFoundError(f"{p}: no such log table")
+        others = [p.with_suffix(s) for s in FORMATS if s != p.suffix
+                  and p.with_suffix(s).exists()]
+        if others:
+            raise LogFormatError(p, f"{others[0].name} lies beside it and shares its sidecar "
+                                 f"{sidecar_path(p).name}; a log name holds one table, so "
+                                 "the sidecar cannot tell which one it describes: remove the "
+                                 "stale one (or rename it with its own sidecar)",
+                                 kind="ambiguous_table")
         return p
+    if p.is_dir():
+        raise LogFormatError(p, "is a folder; expected a log table (<name>.csv or "
+                             "<name>.parquet) or its name", kind="not_a_file")
     stem = p.with_suffix("") if p.suffix == ".json" else p
     found = [stem.with_name(stem.name + s) for s in FORMATS
              if stem.with_name(stem.name + s).exists()]
     if len(found) != 1:
+        if found:
+            raise LogFormatError(stem, f"both {[f.name for f in found]} exist and share one "
+                                 "sidecar; a log name holds one table: remove the stale one",
+                                 kind="ambiguous_table")
         raise FileNotFoundError(f"{p}: expected exactly one of "
-                                f"{[stem.name + s for s in FORMATS]}, found {len(found)}")
+                                f"{[stem.name + s for s in FORMATS]}, found none")
     return found[0]
 
 
-def read_log(path, *, limits: ValidationLimits = DEFAULT_LIMITS) -> RunLog:
+def read_log(path, *, limits: ValidationLimits = DEFAULT_LIMITS,
+             accept_edited_table: bool = False) -> RunLog:
     """Read and validate a log written by :func:`write_log` or by a converter.
 
     Args:
         path: ``<name>.csv`` or ``<name>.parquet`` (format from the suffix); ``<name>`` or
             ``<name>.json`` find the one table of that name.
         limits: thresholds of the value checks.
+        accept_edited_table: read a table whose content no longer matches the sidecar's
+            ``table_sha256`` (an edited table); the log's ``meta.extra.edited_table`` then
+            records the hash the sidecar held. Default: such a table is an error.
 
     Returns:
-        The run; ``meta`` is the sidecar (with optional keys filled in and ``columns`` in
-        canonical order).
+        The run; ``meta`` is the sidecar (with optional keys filled in, ``columns`` in
+        canonical order and ``table_sha256`` that of the table read).
 
     Raises:
         FileNotFoundError: no table.
         LogFormatError: anything wrong in the sidecar, the table or the values; the message
-            names the file, the column and the sample (see ``docs/log-format.md``).
+            names the file, the column and the sample (see ``docs/log-format.md``). Kind
+            ``"table_hash"``: the table differs from the one the sidecar describes
+            (truncated, corrupted or edited); ``"ambiguous_table"``: a CSV and a Parquet
+            table share the sidecar.
     """
     table = _resolve_existing(path)
     side = sidecar_path(table)
+    with input_boundary(lambda detail: LogFormatError(table, detail, kind="unreadable")):
+        return _read_log(table, side, limits, accept_edited_table)
+
+
+def _read_log(table: Path, side: Path, limits, accept_edited_table: bool) -> RunLog:
     if not side.exists():
         raise LogFormatError(table, f"sidecar {side.name} is missing; every log needs its JSON "
                              f"sidecar beside the table (a table without one is also what an "
@@ -566,7 +633,9 @@ def read_log(path, *, limits: ValidationLimits = DEFAULT_LIMITS) -> RunLog:
 
     raw = read_json(side, "sidecar", lambda detail: LogFormatError(
         side, f"sidecar is {detail}", kind="sidecar_invalid"))
-    meta = check_meta(raw, side)
+    with input_boundary(lambda detail: LogFormatError(side, f"sidecar {detail}",
+                                                      kind="sidecar_invalid")):
+        meta = check_meta(raw, side)
     fmt = FORMATS[table.suffix]
     names, data = _read_csv(table) if fmt == "csv" else _read_parquet(table)
     if meta["columns"] != names:
@@ -574,6 +643,15 @@ def read_log(path, *, limits: ValidationLimits = DEFAULT_LIMITS) -> RunLog:
                              f"table header {names} (order matters)", kind="sidecar_columns")
     cols = {name: np.ascontiguousarray(data[:, j]) for j, name in enumerate(names)}
     check_values(cols, meta, table, limits=limits, csv_line=fmt == "csv")
+    recorded, actual = meta["table_sha256"], table_hash(cols)
+    if recorded is not None and recorded != actual:
+        if not accept_edited_table:
+            raise LogFormatError(
+                table, f"the table's content (sha256 {actual[:12]}...) differs from the one "
+                f"its sidecar {side.name} describes (table_sha256 {recorded[:12]}...): the file "
+                "was truncated, corrupted or edited after it was written; restore it, or read "
+                "it on purpose with accept_edited_table=True (hipsim identify "
+                "--accept-edited-log)", kind="table_hash")
+        meta["extra"] = {**meta["extra"], "edited_table": {"recorded_table_sha256": recorded}}
     meta["columns"] = list(COLUMNS)
     return RunLog.from_columns(cols, meta)
-

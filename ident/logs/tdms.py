@@ -14,12 +14,15 @@ from pathlib import Path
 
 import numpy as np
 
-from ident.core.jsonfile import read_json
+from ident.core.errors import input_boundary
+from ident.core.jsonfile import check_json_values, read_json
 from ident.core.version import software_info
 from ident.logs.runlog import RunLog, make_meta, write_log
 from ident.logs.validate import (
     COLUMNS,
     DEFAULT_LIMITS,
+    LOAD_TIMINGS,
+    TORQUE_TIMINGS,
     UNIT_FACTORS,
     UNITS,
     LogFormatError,
@@ -44,19 +47,60 @@ _SPEC_KEYS = {"channel", "group", "scale", "unit", "offset", "constant", "wavefo
 def load_mapping(mapping) -> tuple[dict, str]:
     """Read a mapping (path to ``.json`` / ``.toml``, or a dict) -> (dict, name for messages)."""
     if isinstance(mapping, dict):
-        return json.loads(json.dumps(mapping)), "mapping"
+        with input_boundary(lambda d: LogFormatError("mapping", f"mapping {d}", kind="mapping")):
+            return json.loads(json.dumps(mapping)), "mapping"
     p = Path(mapping)
     if p.suffix != ".toml":
         return read_json(p, "TDMS mapping file", lambda detail: LogFormatError(
             p, f"mapping file is {detail}", kind="mapping")), str(p)
-    try:
-        with open(p, "rb") as f:
-            return tomllib.load(f), str(p)
-    except FileNotFoundError:
-        raise
-    except (ValueError, tomllib.TOMLDecodeError) as err:
-        raise LogFormatError(p, f"mapping file is not valid TOML ({err})",
-                             kind="mapping") from None
+    with input_boundary(lambda d: LogFormatError(p, f"mapping file {d}", kind="mapping")):
+        try:
+            with open(p, "rb") as f:
+                doc = tomllib.load(f)
+        except FileNotFoundError:
+            raise FileNotFoundError(f"{p}: no such TDMS mapping file") from None
+        except tomllib.TOMLDecodeError as err:
+            raise LogFormatError(p, f"mapping file is not valid TOML ({err})",
+                                 kind="mapping") from None
+    bad = check_json_values(doc)
+    if bad is not None:
+        raise LogFormatError(p, f"mapping file: {bad}", kind="mapping")
+    return doc, str(p)
+
+
+def _is_str(v) -> bool:
+    return isinstance(v, str) and bool(v)
+
+
+def _positive(v) -> bool:
+    return _number(v) and v > 0
+
+
+def _c_long_or_null(v) -> bool:
+    return v is None or (isinstance(v, int) and not isinstance(v, bool) and abs(v) < 2**63)
+
+
+# one rule per top-level value: (test, what is expected); absent keys are not tested
+_TOP_RULES = {
+    "schema": (lambda v: v == MAPPING_SCHEMA, f"{MAPPING_SCHEMA!r}"),
+    "group": (_is_str, "a TDMS group name (non-empty string)"),
+    "sample_rate_hz": (_positive, "a positive number [Hz]"),
+    "time_origin": (lambda v: v in ("first_sample", "as_recorded"),
+                    "'first_sample' or 'as_recorded'"),
+    "source": (lambda v: v in ("tdms", "rig"), "'tdms' or 'rig'"),
+    "seed": (_c_long_or_null, "an integer (C long) or null"),
+    "notes": (lambda v: isinstance(v, str), "a string"),
+    "extra": (lambda v: isinstance(v, dict), "an object"),
+    "torque_timing": (lambda v: v in TORQUE_TIMINGS, f"one of {list(TORQUE_TIMINGS)}"),
+    "load_timing": (lambda v: v in LOAD_TIMINGS, f"one of {list(LOAD_TIMINGS)}"),
+    "profile": (lambda v: isinstance(v, dict), '{"name": ..., "period_s": ...}'),
+}
+_PROFILE_RULES = {
+    "name": (_is_str, "a non-empty string"),
+    "period_s": (lambda v: v is None or _positive(v),
+                 "a positive number [s], or null for a non-periodic run (which cannot be "
+                 "identified: identification splits a log into cycles)"),
+}
 
 
 def _number(v) -> bool:
@@ -72,16 +116,23 @@ def _check_mapping(m, where) -> dict:
     unknown = sorted(set(m) - set(MAPPING_KEYS))
     if unknown:
         raise bad(f"unknown mapping key(s) {unknown}; allowed: {list(MAPPING_KEYS)}")
-    if m.get("schema", MAPPING_SCHEMA) != MAPPING_SCHEMA:
-        raise bad(f"mapping schema {m['schema']!r} is unknown; expected {MAPPING_SCHEMA!r}")
-    if "profile" not in m:
-        raise bad("mapping has no 'profile' ({\"name\": ..., \"period_s\": ...})")
-    if m.get("time_origin", "first_sample") not in ("first_sample", "as_recorded"):
-        raise bad("'time_origin' must be 'first_sample' or 'as_recorded'")
-    if not isinstance(m.get("extra", {}), dict):
-        raise bad("'extra' must be an object")
-    if not isinstance(m["profile"], dict):
-        raise bad("'profile' must be an object {\"name\": ..., \"period_s\": ...}")
+    required = ("profile", "torque_timing", "load_timing")
+    missing = [k for k in required if k not in m]
+    if missing:
+        raise bad(f"mapping has no {missing}: 'profile' is {{\"name\": ..., \"period_s\": ...}}; "
+                  "'torque_timing' and 'load_timing' say when the drive's torque and the load "
+                  "cell were sampled ('period': the mean over the sample interval, 'instant': "
+                  "sampled at t_k), which a TDMS file does not record and a wrong guess biases "
+                  "the fit (docs/log-format.md)")
+    for rules, obj, pre in ((_TOP_RULES, m, ""), (_PROFILE_RULES, m["profile"], "profile.")):
+        if pre and "period_s" not in obj:
+            raise bad("'profile' has no 'period_s' (the cycle period [s], or null)")
+        for key, (ok, want) in rules.items():
+            if key in obj and not ok(obj[key]):
+                raise bad(f"'{pre}{key}' must be {want}, got {type(obj[key]).__name__} "
+                          f"{obj[key]!r}")
+        if pre and "name" not in obj:
+            raise bad("'profile' has no 'name'")
     chans = m.get("channels")
     if not isinstance(chans, dict):
         raise bad("mapping has no 'channels' object {column: channel spec}")
@@ -148,7 +199,7 @@ def _raw_values(ch, col, where) -> np.ndarray:
     return np.asarray(data, dtype=np.float64)
 
 
-def _waveform_time(ch, n, col, where):
+def _waveform_time(ch, n, col, where, as_recorded=False):
     props = ch.properties
     if "wf_increment" not in props:
         raise LogFormatError(where, f"channel {ch.name!r} has no wf_increment property, so "
@@ -161,7 +212,47 @@ def _waveform_time(ch, n, col, where):
     # i / rate rather than i * inc: the same instants, but 9 / 1000 prints as 0.009 where
     # 9 * 0.001 is 0.009000000000000001 (one ulp); the rate is 1 / inc to 12 digits
     rate = _round_rate(1.0 / inc)
-    return float(props.get("wf_start_offset", 0.0)) + np.arange(n) / rate, inc
+    start = float(props.get("wf_start_offset", 0.0))
+    if as_recorded and "wf_start_time" in props:  # absolute start, seconds since 1970
+        start += _epoch_seconds(props["wf_start_time"])
+    return start + np.arange(n) / rate, inc
+
+
+def _epoch_seconds(ts) -> float:
+    """A TDMS timestamp (numpy datetime64) -> [s] since 1970-01-01 UTC, microsecond ticks."""
+    ts = np.datetime64(ts, "us")
+    return float((ts - np.datetime64("1970-01-01T00:00:00", "us")) / np.timedelta64(1, "s"))
+
+
+def _channel_info(ch, group) -> dict:
+    """What the sidecar keeps of a mapped channel: name, unit string and waveform timing."""
+    props = ch.properties
+    keep = ("unit_string", "wf_start_time", "wf_start_offset", "wf_increment", "NI_UnitDescription")
+    return {"group": group, "channel": ch.name,
+            **{k: _jsonable(props[k]) for k in keep if k in props}}
+
+
+def _check_rates(chans, stated, where, tol):
+    """Every mapped channel with waveform timing at one rate, and that rate the stated one."""
+    incs = [(col, ch, float(ch.properties["wf_increment"])) for col, ch in chans.items()
+            if "wf_increment" in ch.properties]
+    if not incs:
+        return
+    col0, ch0, inc0 = incs[0]
+    # 1e-9: the rounding of a float32/float64 increment, far below any real rate difference
+    odd = [(c, ch, i) for c, ch, i in incs if abs(i - inc0) > 1e-9 * inc0]
+    if odd:
+        c, ch, i = odd[0]
+        raise LogFormatError(where, f"channels recorded at different rates: {ch0.name!r} "
+                             f"({col0}) at {1 / inc0:.9g} Hz but {ch.name!r} ({c}) at "
+                             f"{1 / i:.9g} Hz ({len(odd)} channel(s) differ); a log has one "
+                             "rate: resample them onto one grid first", kind="mixed_rates",
+                             column=c)
+    if stated is not None and abs(stated * inc0 - 1.0) > tol:
+        raise LogFormatError(where, f"the mapping states sample_rate_hz = {stated!r} but "
+                             f"channel {ch0.name!r} has wf_increment = {inc0!r} s "
+                             f"({1 / inc0:.9g} Hz), beyond the {tol:.0e} tolerance",
+                             kind="sample_rate", column=col0)
 
 
 def _round_rate(fs: float) -> float:
@@ -198,9 +289,16 @@ def import_tdms(tdms_path, mapping, out=None, *, overwrite: bool = False,
             (``"missing_channel"``, naming it and listing what is there), channels of unequal
             length, and every check of :func:`ident.logs.runlog.read_log` on the imported values.
     """
+    tdms_path = Path(tdms_path)
+    with input_boundary(lambda d: LogFormatError(tdms_path, d, kind="unreadable")):
+        return _import_tdms(tdms_path, mapping, out, overwrite, limits)
+
+
+def _import_tdms(tdms_path, mapping, out, overwrite, limits):
     from nptdms import TdmsFile  # imported here: only TDMS users pay for it
 
-    tdms_path = Path(tdms_path)
+    if tdms_path.is_dir():
+        raise LogFormatError(tdms_path, "is a folder; expected a .tdms file", kind="not_a_file")
     m, mname = load_mapping(mapping)
     specs = _check_mapping(m, mname)
     where = f"{tdms_path} (mapped by {Path(mname).name})"
@@ -212,12 +310,13 @@ def import_tdms(tdms_path, mapping, out=None, *, overwrite: bool = False,
         raise LogFormatError(tdms_path, f"not a readable TDMS file ({err})",
                              kind="non_numeric") from None
 
-    raw, lengths = {}, {}
+    raw, lengths, chans = {}, {}, {}
     for col in COLUMNS:
         spec = specs.get(col)
         if spec is None or "constant" in spec or "waveform" in spec:
             continue
         ch = _channel(tdms, spec, col, where)
+        chans[col] = ch
         raw[col] = _raw_values(ch, col, where)
         lengths[col] = (f"{spec['group']}/{spec['channel']}", len(raw[col]))
     if not lengths:
@@ -230,6 +329,9 @@ def import_tdms(tdms_path, mapping, out=None, *, overwrite: bool = False,
                              f"channel has {n}; expected equal lengths", kind="ragged_row",
                              column=c)
 
+    as_recorded = m.get("time_origin", "first_sample") == "as_recorded"
+    _check_rates(chans, m.get("sample_rate_hz"), where, limits.rate_rel_tol)
+    chan_groups = {c: (ch, specs[c]["group"]) for c, ch in chans.items()}
     cols, inc = {}, None
     tspec = specs.get("t_s")
     if tspec is None or "waveform" in tspec:
@@ -244,7 +346,8 @@ def import_tdms(tdms_path, mapping, out=None, *, overwrite: bool = False,
             ch = with_wf[0]
         else:
             ch = _channel(tdms, tspec, "t_s", where)
-        cols["t_s"], inc = _waveform_time(ch, n, "t_s", where)
+        cols["t_s"], inc = _waveform_time(ch, n, "t_s", where, as_recorded)
+        chan_groups["t_s"] = (ch, ch.group_name)
     for col in COLUMNS:
         spec = specs.get(col)
         if col in cols:
@@ -278,13 +381,14 @@ def import_tdms(tdms_path, mapping, out=None, *, overwrite: bool = False,
         "file": tdms_path.name, "sha256": digest,
         "properties": {str(k): _jsonable(v) for k, v in tdms.properties.items()},
         "mapping": json.loads(json.dumps(m, default=str)),
+        "channels": {c: _channel_info(ch, g) for c, (ch, g) in chan_groups.items()},
+        "start_s": float(cols["t_s"][0]) if as_recorded else None,
     }
     prof = m["profile"]
     meta = make_meta(prof.get("name"), prof.get("period_s"),
                      source=m.get("source", "tdms"), sample_rate_hz=fs if fs else math.nan,
                      seed=m.get("seed"), notes=m.get("notes", ""),
-                     torque_timing=m.get("torque_timing", "period"),
-                     load_timing=m.get("load_timing", "instant"),
+                     torque_timing=m["torque_timing"], load_timing=m["load_timing"],
                      extra={**m.get("extra", {}), "tdms": tdms_info},
                      profile_extra={k: v for k, v in prof.items()
                                     if k not in ("name", "period_s")})

@@ -6,12 +6,14 @@ out, raising :class:`LogFormatError`. See docs/log-format.md, section "Validatio
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from ident.core.errors import HipsimInputError
 from ident.core.version import software_info
 
 __all__ = [
@@ -23,12 +25,15 @@ __all__ = [
     "TORQUE_TIMINGS",
     "LOAD_TIMINGS",
     "SOURCES",
+    "TIMING_KEYS",
     "UNITS",
     "UNIT_FACTORS",
     "ValidationLimits",
     "check_header",
     "check_meta",
     "check_values",
+    "from_hipsim_simulator",
+    "table_hash",
 ]
 
 SCHEMA = "hipsim.log/1"
@@ -60,7 +65,7 @@ SIDECAR_KEYS: dict[str, bool] = {
     "schema": True, "columns": True, "units": True, "n_samples": True,
     "sample_rate_hz": True, "profile": True, "source": True, "software": True,
     "seed": False, "true_params": False, "notes": False, "extra": False,
-    "torque_timing": False, "load_timing": False,
+    "torque_timing": False, "load_timing": False, "table_sha256": False,
 }  # fmt: skip
 """Top-level sidecar keys, mapped to whether a sidecar file must contain them."""
 
@@ -75,7 +80,19 @@ load cell sampled at t_k, a continuous force) or ``"period"`` (row k is the load
 [t_k, t_k + 1/rate), as the simulator's loading system holds it, constant over the period)."""
 
 _OPTIONAL_DEFAULTS = {"seed": None, "true_params": None, "notes": "", "extra": {},
-                      "torque_timing": "period", "load_timing": "instant"}
+                      "torque_timing": "period", "load_timing": "instant", "table_sha256": None}
+
+TIMING_KEYS = ("torque_timing", "load_timing")
+"""Sidecar keys every log not written by hipsim's simulator must state (no silent default:
+the wrong torque timing biases the screw inertia by a few %, docs/log-format.md)."""
+
+
+def from_hipsim_simulator(meta: dict) -> bool:
+    """True for a sidecar written by hipsim's simulator (``source`` ``"synthetic"`` and
+    ``software.name`` ``"hipsim"``); only such a log may leave the timing keys out."""
+    sw = meta.get("software")
+    return meta.get("source") == "synthetic" and isinstance(sw, dict) and sw.get("name") == "hipsim"
+
 
 UNIT_FACTORS: dict[str, dict[str, float]] = {
     # factor that multiplies a value in the key unit to give the canonical (SI) unit
@@ -87,7 +104,7 @@ UNIT_FACTORS: dict[str, dict[str, float]] = {
 """Known alternative units per canonical unit, with the factor converting them to SI."""
 
 
-class LogFormatError(ValueError):
+class LogFormatError(HipsimInputError):
     """A run log (table, sidecar, TDMS file or mapping) is malformed.
 
     Attributes:
@@ -123,6 +140,15 @@ class ValidationLimits:
             1 % (10 us at 1 kHz): a real-time loop timestamps each tick far more precisely;
             a larger deviation means the sample was not taken on the tick, and
             differentiating theta at 1/fs would then carry a rate error of the same size.
+        rate_rel_tol: [1] allowed deviation of the mean sample interval (over the whole log)
+            from 1/sample_rate, relative: 5e-5 (50 ppm). The derivatives use the stated rate,
+            so a rate error e scales the accelerations by about (1 + e)^2 and biases the
+            fitted inertias. Measured on an analytic 4-cycle ISO log (2026-12-18): a 0.5 %
+            error moves the screw inertia by 1.28 % (slope 2.6; the simulated rig showed 2 %,
+            slope 4), 50 ppm by 0.006 %, against its standard error of 0.57 %: 50 ppm bounds
+            the bias to 0.02 %, under a tenth of the standard error of a 20-cycle fit. A quartz
+            clock (20-50 ppm) passes; 1000.07 Hz stated as 1000 Hz (70 ppm) does not.
+            Timestamps quantised to 1 us get 1 us / span on top.
         screw_lead_m: [m/rev] lead p used to turn theta into a slider height
             L = theta p / (2 pi) (paper Table 1: p = 0.01 m).
         slider_range_m: [m] plausible slider heights (lo, hi). The screws are about 1 m long
@@ -148,6 +174,7 @@ class ValidationLimits:
     """
 
     dt_rel_tol: float = 0.01
+    rate_rel_tol: float = 5e-5
     screw_lead_m: float = 0.01
     slider_range_m: tuple[float, float] = (-0.05, 1.05)
     screw_rate_max: float = 2.0 * math.pi * 100.0
@@ -216,6 +243,13 @@ def check_meta(meta, path, *, fill: bool = False) -> dict:
     missing = [k for k, req in SIDECAR_KEYS.items() if req and k not in meta]
     if missing:
         raise bad(f"is missing required key(s) {missing}")
+    untimed = [k for k in TIMING_KEYS if k not in meta]
+    if untimed and not from_hipsim_simulator(meta):
+        raise bad(f"does not state {untimed}: a log not written by hipsim's simulator must "
+                  "say when its torques and loads were sampled ('torque_timing': 'period' "
+                  "= mean over the sample interval, or 'instant' = sampled at t_k; "
+                  "'load_timing' likewise); a wrong guess biases the screw inertia by a few "
+                  "% (docs/log-format.md)", kind="sidecar_timing")
     for k, v in _OPTIONAL_DEFAULTS.items():
         if k not in meta:
             meta[k] = json.loads(json.dumps(v))
@@ -235,6 +269,9 @@ def check_meta(meta, path, *, fill: bool = False) -> dict:
         if c not in units:
             raise bad(f"'units' has no entry for {c!r}; expected {UNITS[c]!r}",
                       kind="sidecar_units", column=c)
+        if not isinstance(units[c], str):
+            raise bad(f"'units.{c}' must be a string, got {type(units[c]).__name__} "
+                      f"{units[c]!r}; expected {UNITS[c]!r}", kind="sidecar_units", column=c)
         if units[c] != UNITS[c]:
             raise bad(f"declares unit {units[c]!r}, expected {UNITS[c]!r}"
                       + _unit_hint(units[c], UNITS[c]), kind="sidecar_units", column=c)
@@ -280,7 +317,22 @@ def check_meta(meta, path, *, fill: bool = False) -> dict:
         raise bad("'notes' must be a string")
     if not isinstance(meta["extra"], dict):
         raise bad("'extra' must be an object")
+    th = meta["table_sha256"]
+    if th is not None and not (isinstance(th, str) and len(th) == 64
+                               and all(ch in "0123456789abcdef" for ch in th)):
+        raise bad(f"'table_sha256' must be 64 lowercase hex digits or null, got {th!r}")
     return meta
+
+
+def table_hash(cols) -> str:
+    """sha256 (hex) of the table alone: each column's name and float64 little-endian bytes,
+    in canonical order. The same for a CSV and a Parquet file of one log; the sidecar records
+    it as ``table_sha256`` and :func:`ident.logs.runlog.read_log` verifies it."""
+    h = hashlib.sha256(b"hipsim.log.table/1\n")
+    for c in COLUMNS:
+        h.update(c.encode() + b"\0")
+        h.update(np.ascontiguousarray(cols[c], dtype="<f8").tobytes())
+    return h.hexdigest()
 
 
 # ------------------------------------------------------------------------------------ header
@@ -338,7 +390,27 @@ def _check_finite(cols, path, csv_line):
                     csv_line=csv_line)
 
 
-def _check_time(t, fs, path, tol, csv_line):
+TIMESTAMP_RESOLUTION_S = 1e-6
+"""[s] timestamp quantisation allowed for in the mean-rate check (LabVIEW and most loggers
+tick in microseconds)."""
+
+
+def _check_mean_rate(t, fs, path, rate_tol):
+    span = float(t[-1] - t[0])
+    n_int = t.shape[0] - 1
+    mean = span / n_int
+    rel = mean * fs - 1.0
+    allowed = rate_tol + TIMESTAMP_RESOLUTION_S / span
+    if abs(rel) > allowed:
+        raise LogFormatError(
+            path, f"the time stamps give a mean rate of {1.0 / mean:.9g} Hz ({n_int} intervals "
+            f"over {span:.9g} s) but the sidecar's sample_rate_hz = {fs!r}: they differ by "
+            f"{abs(rel) * 1e6:.3g} ppm, more than the {allowed * 1e6:.3g} ppm allowed (a rate "
+            "error e biases the fitted inertias by about 4 e); state the rate the time stamps "
+            "give, or fix the time column", kind="sample_rate", column="t_s")
+
+
+def _check_time(t, fs, path, tol, csv_line, rate_tol=5e-5):
     dt = np.diff(t)
     nonpos = dt <= 0
     if nonpos.any():
@@ -367,6 +439,7 @@ def _check_time(t, fs, path, tol, csv_line):
     gap = (k >= 2) & (np.abs(r - k) <= tol)
     irregular = ~regular & ~gap
     if not (gap.any() or irregular.any()):
+        _check_mean_rate(t, fs, path, rate_tol)
         return
     i_gap = int(np.argmax(gap)) if gap.any() else len(dt)
     i_irr = int(np.argmax(irregular)) if irregular.any() else len(dt)
@@ -492,7 +565,7 @@ def check_values(cols, meta, path, *, limits: ValidationLimits = DEFAULT_LIMITS,
             kind="sidecar_n_samples")
     _check_finite(cols, path, csv_line)
     fs = meta["sample_rate_hz"]
-    _check_time(cols["t_s"], fs, path, limits.dt_rel_tol, csv_line)
+    _check_time(cols["t_s"], fs, path, limits.dt_rel_tol, csv_line, limits.rate_rel_tol)
     for c in ("theta1_rad", "theta2_rad", "theta3_rad"):
         _check_screw(c, cols[c], fs, limits, path, csv_line)
     for c in ("tau1_Nm", "tau2_Nm", "tau3_Nm"):

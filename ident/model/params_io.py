@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ident.core.atomic import atomic_write_text
+from ident.core.errors import HipsimInputError, input_boundary
 from ident.core.jsonfile import read_json
 from ident.model.params import ASSUMED_FIELDS, FIELD_DOCS, Conventions, Params
 from ident.model.workspace import check_workspace
@@ -47,10 +48,28 @@ _NONNEG = (
     "slider_coulomb", "slider_viscous", "screw_coulomb", "screw_viscous", "screw_stribeck",
 )
 _PRINCIPAL_INERTIAS = ("lever_inertia", "platform_inertia")
+
+# Plausibility ceilings by unit: orders of magnitude above anything on a hip simulator (its
+# heaviest part is the 20 kg platform, its frame about 1 m, its torques below 5 N m), so they
+# never bind a real rig, yet they stop a slip such as 1e30 kg before it overflows the
+# dynamics or empties the workspace search of a comparison.
+_CEILING_BY_UNIT = {
+    "m": (10.0, "the machine is about 1 m across"),
+    "kg": (1.0e3, "its heaviest part, the platform, is 20 kg"),
+    "kg m^2": (1.0e2, "its largest inertia is 0.4 kg m^2"),
+    "m/s^2": (100.0, "gravity is 9.8 m/s^2"),
+    "1": (10.0, "friction coefficients are below 1"),
+    "rad/s": (1.0e4, "the screws turn at most ~600 rad/s"),
+    "N m": (1.0e3, "motor torques are below 5 N m"),
+    "N m s/rad": (1.0e3, "viscous torques are below 5 N m at 600 rad/s"),
+    "N": (1.0e5, "axial loads are below 3000 N"),
+    "N s/m": (1.0e6, "slider speeds are about 1 m/s"),
+    "m/s": (100.0, "slider speeds are about 1 m/s"),
+}
 assert set(_POSITIVE) | set(_NONNEG) == set(FIELD_DOCS), "every field needs a range rule"
 
 
-class ParamsFileError(ValueError):
+class ParamsFileError(HipsimInputError):
     """A parameter file or object is malformed or non-physical.
 
     The message names the source (file path, ``"<dict>"`` or ``"<Params>"``), the field and
@@ -214,6 +233,16 @@ def params_from_json_dict(d, source: str = "<dict>") -> Params:
     Raises:
         ParamsFileError: naming ``source``, the field and what was expected.
     """
+    with input_boundary(lambda detail: ParamsFileError(f"{source}: {detail}")):
+        return _params_from_json_dict(d, source)
+
+
+def _params_from_json_dict(d, source) -> Params:
+    if isinstance(d, dict) and "schema" in d and d["schema"] != SCHEMA:
+        hint = (" (an identification export, hipsim.fit/1: pass it where a fit is expected, "
+                "e.g. hipsim compare --params)" if d["schema"] == "hipsim.fit/1" else "")
+        raise _err(source, "schema", f"expected {SCHEMA!r} (a parameter file), got "
+                   f"{d['schema']!r}{hint}")
     check_keys(source, "top level", d, _TOP_REQUIRED, _TOP_OPTIONAL)
     if d["schema"] != SCHEMA:
         raise _err(source, "schema", f"expected {SCHEMA!r}, got {d['schema']!r}")
@@ -293,6 +322,10 @@ def validate_params(params: Params, source: str = "<Params>") -> None:
             raise _err(source, where, f"expected > 0 [{unit}], got {v.tolist()}")
         if name in _NONNEG and not (v >= 0).all():
             raise _err(source, where, f"expected >= 0 [{unit}] (non-physical), got {v.tolist()}")
+        ceiling, why = _CEILING_BY_UNIT[unit]
+        if not (np.abs(v) <= ceiling).all():
+            raise _err(source, where, f"expected at most {ceiling:g} {unit} (implausible for "
+                       f"this rig: {why}), got {v.tolist()}")
         vals[name] = v
     for name in _PRINCIPAL_INERTIAS:
         i = vals[name]

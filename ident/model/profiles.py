@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ident.core.errors import HipsimInputError
 from ident.model.data import dataset_path
 
 __all__ = [
@@ -27,10 +28,13 @@ __all__ = [
     "sinusoid_profile",
     "builtin_profile",
     "BUILTIN_PROFILES",
+    "fourier_profile",
+    "write_profile_csv",
+    "PROFILE_CSV_MARK",
 ]
 
 
-class ProfileError(ValueError):
+class ProfileError(HipsimInputError):
     """A profile file or table is malformed (the message names file, column and row)."""
 
 
@@ -150,12 +154,36 @@ _RAD_MAX = 3.2
 _DEG_MIN_SPAN = 1.0
 
 
+PROFILE_CSV_MARK = "# hipsim-profile"
+"""First line of a profile CSV written by :func:`write_profile_csv`: ``# hipsim-profile
+n_harmonics=K``. The loader then fits exactly K harmonics (the file's own series), whatever
+count the caller asks for; files without the line load as before."""
+
+
+def _declared_harmonics(path: Path, text: str) -> int | None:
+    first = text.lstrip().splitlines()[0] if text.strip() else ""
+    if not first.startswith(PROFILE_CSV_MARK):
+        return None
+    fields = dict(f.split("=", 1) for f in first[len(PROFILE_CSV_MARK):].split() if "=" in f)
+    try:
+        k = int(fields["n_harmonics"])
+    except (KeyError, ValueError):
+        raise ProfileError(f"{path}: line 1: expected '{PROFILE_CSV_MARK} n_harmonics=K', got "
+                           f"{first!r}") from None
+    if k < 0:
+        raise ProfileError(f"{path}: line 1: n_harmonics must be >= 0, got {k}")
+    return k
+
+
 def _read_table(path: Path):
     try:
         text = path.read_text()
     except OSError as err:
         raise ProfileError(f"{path}: cannot read ({err.strerror})") from None
-    rows = list(csv.reader(line for line in text.splitlines() if line.strip()))
+    lines = [line for line in text.splitlines() if line.strip()]
+    if lines and lines[0].startswith(PROFILE_CSV_MARK):
+        lines = lines[1:]
+    rows = list(csv.reader(lines))
     if not rows:
         raise ProfileError(f"{path}: empty file, expected a header row")
     return [h.strip() for h in rows[0]], rows[1:]
@@ -173,6 +201,12 @@ def load_profile_csv(path, n_harmonics: int = 4, period: float = 1.0,
     """
     path = Path(path)
     header, rows = _read_table(path)
+    try:
+        declared = _declared_harmonics(path, path.read_text())
+    except OSError as err:
+        raise ProfileError(f"{path}: cannot read ({err.strerror})") from None
+    if declared is not None:
+        n_harmonics = declared
     unit = None
     for u in ("deg", "rad"):
         if all(f"{c}_{u}" in header for c in _ANGLE_COLS):
@@ -259,6 +293,69 @@ def load_profile_csv(path, n_harmonics: int = 4, period: float = 1.0,
                            period=period, name=name or path.stem)
     except ProfileError as err:
         raise ProfileError(f"{path}: {err}") from None
+
+
+def fourier_profile(a0, a, b, load_phase, load_values, period: float = 1.0,
+                    name: str = "profile") -> Profile:
+    """A :class:`Profile` from Fourier coefficients and load samples (checked).
+
+    Args:
+        a0: (3,) [rad] mean FE, AA, IER; a, b: (3, K) [rad] cosine and sine coefficients.
+        load_phase: (M,) [1] increasing phases in [0, 1); load_values: (M,) [N] >= 0.
+        period: [s] > 0.
+
+    Raises:
+        ProfileError: naming the argument whose shape or values are wrong.
+    """
+    a0, a, b = (np.asarray(x, dtype=np.float64) for x in (a0, a, b))
+    ph, ld = np.asarray(load_phase, dtype=np.float64), np.asarray(load_values, np.float64)
+    if a0.shape != (3,):
+        raise ProfileError(f"a0: expected shape (3,), got {a0.shape}")
+    if a.ndim != 2 or a.shape[0] != 3 or b.shape != a.shape:
+        raise ProfileError(f"a, b: expected equal shapes (3, K), got {a.shape} and {b.shape}")
+    if ph.ndim != 1 or ph.shape != ld.shape or ph.size < 2:
+        raise ProfileError(f"load_phase, load_values: expected equal shapes (M,), M >= 2, got "
+                           f"{ph.shape} and {ld.shape}")
+    for name_, x in (("a0", a0), ("a", a), ("b", b), ("load_phase", ph), ("load_values", ld)):
+        if not np.isfinite(x).all():
+            raise ProfileError(f"{name_}: non-finite value")
+    if ph[0] < 0 or ph[-1] >= 1 or (np.diff(ph) <= 0).any():
+        raise ProfileError("load_phase: expected strictly increasing phases in [0, 1)")
+    if (ld < 0).any():
+        raise ProfileError(f"load_values: negative load {ld.min():g} N (the cylinder only "
+                           "pushes)")
+    if not (np.isfinite(period) and period > 0):
+        raise ProfileError(f"period: expected > 0 s, got {period}")
+    return Profile(a0=jnp.asarray(a0), a=jnp.asarray(a), b=jnp.asarray(b),
+                   load_phase=jnp.asarray(ph), load_values=jnp.asarray(ld),
+                   period=float(period), name=name)
+
+
+def write_profile_csv(profile: Profile, path, overwrite: bool = False) -> Path:
+    """Write ``profile`` as a profile CSV that :func:`load_profile_csv` loads back exactly.
+
+    Rows at the profile's load phases (``phase, fe_rad, aa_rad, ier_rad, load_n``, 17
+    significant digits), after the line ``# hipsim-profile n_harmonics=K`` so the loader fits
+    the same K harmonics: the angles come back to rounding (at least 2K + 1 rows needed) and
+    the load samples exactly. Written atomically (:mod:`ident.core.atomic`).
+
+    Raises:
+        ProfileError: fewer load samples than 2K + 1.
+        FileExistsError: ``path`` exists and not ``overwrite``.
+    """
+    from ident.core.atomic import atomic_write_text
+
+    ph = np.asarray(profile.load_phase, dtype=np.float64)
+    k = profile.n_harmonics
+    if ph.size < 2 * k + 1:
+        raise ProfileError(f"profile {profile.name!r}: {ph.size} load samples cannot carry "
+                           f"{k} harmonics (need at least {2 * k + 1})")
+    q, _, _ = profile.angles(jnp.asarray(ph * profile.period))
+    q = np.asarray(q)
+    ld = np.asarray(profile.load_values, dtype=np.float64)
+    lines = [f"{PROFILE_CSV_MARK} n_harmonics={k}", "phase,fe_rad,aa_rad,ier_rad,load_n"]
+    lines += [",".join(f"{v:.17g}" for v in (ph[i], *q[i], ld[i])) for i in range(ph.size)]
+    return atomic_write_text(path, "\n".join(lines) + "\n", overwrite=overwrite)
 
 
 def iso14242_walking(n_harmonics: int = 4, period: float = 1.0) -> Profile:

@@ -12,6 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ident.core.errors import HipsimInputError
 from ident.model.leg_kinematics import KinematicsResult, kinematics
 from ident.model.params import Params
 
@@ -29,7 +30,7 @@ DEFAULT_A_MARGIN = 0.1  # lever within ~84 deg of vertical
 DEFAULT_B_MARGIN = 0.02
 
 
-class WorkspaceError(ValueError):
+class WorkspaceError(HipsimInputError):
     """A pose or trajectory leaves the workspace or comes too close to a singularity."""
 
 

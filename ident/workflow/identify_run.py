@@ -8,6 +8,7 @@ log").
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -26,6 +27,7 @@ from ident.fit.solvers import (
     solver_from_name,
 )
 from ident.logs.runlog import RunLog, read_log
+from ident.logs.validate import LogFormatError
 from ident.model.params import Params, default_params
 from ident.model.params_io import params_from_json_dict
 from ident.model.regressor import (
@@ -37,15 +39,22 @@ from ident.model.regressor import (
 )
 from ident.model.transmission import lead_per_radian
 from ident.workflow.cutoff import CutoffChoice, select_cutoff
-from ident.workflow.prepare import PrepConfig, prepare_data, screw_speed_min
+from ident.workflow.prepare import (
+    LogConsistencyError,
+    PrepConfig,
+    check_attitude,
+    prepare_data,
+    screw_speed_min,
+)
+from ident.workflow.signal import FKError
 from ident.workflow.torque_gain import (
     TorqueGains,
     add_calibration_uncertainty,
     calibration_directions,
 )
 
-__all__ = ["SCHEMA", "Validation", "TruthRow", "IdentifyRun", "identify_log", "mapped_truth",
-           "truth_rows", "validate_fit"]
+__all__ = ["SCHEMA", "TIMING_WORSE_BY", "Validation", "TruthRow", "IdentifyRun", "identify_log",
+           "mapped_truth", "torque_timing_check", "truth_rows", "validate_fit"]
 
 SCHEMA = "hipsim.identify/1"
 """Schema of the run configuration (``IdentifyRun.config``, ``config.json``)."""
@@ -125,6 +134,13 @@ class IdentifyRun:
         reversal: the output-error stage's result when a caller above ``ident`` ran it
             (``ctrl.sysid.reversal.ReversalRun``; the main fit's ``params`` are then its
             identified parameters); None otherwise.
+        checks: the consistency checks of the log (plain JSON), for a report to print:
+            ``"timing"``: the torque and load timing used (``torque_timing``,
+            ``load_timing``, from the sidecar) and the torque-timing check
+            (:func:`torque_timing_check`: ``nrms`` under each timing, ``worse_by``,
+            ``warning``); ``"attitude"``:
+            :meth:`ident.workflow.prepare.AttitudeCheck.to_json_dict`. None when the checks
+            were turned off.
     """
 
     methods: tuple[str, ...]
@@ -140,7 +156,66 @@ class IdentifyRun:
     sensitivity: dict | None = None
     data: IdentData | None = None
     reversal: object = None
+    checks: dict | None = None
 
+
+TIMING_WORSE_BY = 0.01
+"""[1] the stated torque timing "fits clearly worse" when the residual sum of squares of a
+weighted least-squares fit under it exceeds the one under the other timing by more than 1 %.
+Measured (2026-12-18) on analytic 4-cycle ISO logs with the rig's 5 mN m torque noise, both
+timings and two noise seeds each: the wrongly stated timing gave +2.0 to +2.5 %, the right
+one -1.9 to -2.5 %; on the shipped simulated-rig log (period torques) the stated timing
+gives -4.5 % at 50 Hz and -17 % at 100 Hz. Noisier torques shrink the difference (it is a
+signal-to-noise ratio): then no warning is given, as the data cannot tell the timings apart."""
+
+
+@contextlib.contextmanager
+def _fk_names(source: str):
+    """Forward-kinematics failures name the log (the sample is named by ``signal``)."""
+    try:
+        yield
+    except FKError as err:
+        raise FKError(f"{source}: {err}") from None
+
+
+def _with_torque_timing(log: RunLog, timing: str) -> RunLog:
+    return RunLog(t=log.t, theta=log.theta, tau=log.tau, load=log.load, attitude=log.attitude,
+                  ref_q=log.ref_q, ref_load=log.ref_load,
+                  meta={**log.meta, "torque_timing": timing})
+
+
+def torque_timing_check(train_log: RunLog, nominal: Params, cutoff_hz: float,
+                        prep: PrepConfig, spec: IdentSpec, stated_data: IdentData) -> dict:
+    """Fit the data under both torque timings and compare the residuals.
+
+    A weighted least-squares fit of the linear structure ``spec`` on the fitting samples
+    under the sidecar's ``torque_timing`` (``stated_data``, already prepared) and under the
+    other one; the stated timing is flagged when its relative residual sum of squares exceeds
+    the other's by more than :data:`TIMING_WORSE_BY`.
+
+    Returns:
+        Plain JSON: ``stated``, ``other``, ``nrms`` {timing: [1] total NRMS}, ``worse_by``
+        (RSS(stated) / RSS(other) - 1), ``warning`` (a sentence, or "").
+    """
+    stated = train_log.meta["torque_timing"]
+    other = "instant" if stated == "period" else "period"
+    d_other = prepare_data(_with_torque_timing(train_log, other), nominal, cutoff_hz, prep,
+                           spec=spec).data
+    nrms = {}
+    for timing, d in ((stated, stated_data), (other, d_other)):
+        nrms[timing] = float(identify(d, WeightedLeastSquares(), spec=spec,
+                                      nominal=nominal).residuals.nrms_total)
+    worse = nrms[stated] ** 2 / nrms[other] ** 2 - 1.0
+    warning = ""
+    if worse > TIMING_WORSE_BY:
+        warning = (f"the sidecar's torque_timing = {stated!r} fits clearly worse than "
+                   f"{other!r}: the residual sum of squares is {100 * worse:.1f} % larger "
+                   f"(NRMS {100 * nrms[stated]:.3f} % vs {100 * nrms[other]:.3f} %); if the "
+                   f"drive reports {'sampled' if other == 'instant' else 'period-mean'} "
+                   f"torques, set torque_timing = {other!r} (a wrong timing biases the screw "
+                   "inertia and the viscous terms by a few %)")
+    return {"stated": stated, "other": other, "nrms": nrms, "worse_by": float(worse),
+            "limit": TIMING_WORSE_BY, "warning": warning}
 
 def validate_fit(fit: FitResult, data: IdentData, t, name: str,
                  reversal_speed: float) -> Validation:
@@ -266,7 +341,8 @@ def identify_log(log, *, nominal: Params | None = None, model: str = "default",
                  prior_rel_std: float | None = None,
                  extra_validation: Sequence[tuple[str, RunLog]] = (),
                  progress: Callable[[str], None] | None = None,
-                 source: str | None = None) -> IdentifyRun:
+                 source: str | None = None, consistency_checks: bool = True,
+                 accept_edited_table: bool = False) -> IdentifyRun:
     """Identify a run log with one or more solvers and validate the fits.
 
     The defaults are those of ``hipsim identify``: the same call gives the same estimates.
@@ -287,12 +363,21 @@ def identify_log(log, *, nominal: Params | None = None, model: str = "default",
         progress: called with a short label before each stage (host progress reporting).
         source: how the log is named in ``config["source"]`` (default its path, or
             "RunLog").
+        consistency_checks: check the measured attitude against the screw angles (a
+            disagreement raises LogConsistencyError naming the likely cause) and the torque
+            timing against the other one (a note and ``checks["timing"]["warning"]`` when
+            the stated one fits clearly worse); results in ``IdentifyRun.checks``.
+        accept_edited_table: passed to :func:`ident.logs.runlog.read_log` for a path.
 
     Returns:
         :class:`IdentifyRun` (``gains_truth`` None).
 
     Raises:
-        FileNotFoundError: no such log. ident.logs.validate.LogFormatError: malformed log.
+        FileNotFoundError: no such log. ident.logs.validate.LogFormatError: malformed log
+            (also a non-periodic one: identification splits the log into cycles).
+        ident.workflow.prepare.LogConsistencyError: the attitude contradicts the screw
+            angles (with ``consistency_checks``).
+        ident.workflow.signal.FKError: forward kinematics failed (naming the log).
         TypeError: a solver that is not a solver object or name.
         ValueError: bad options (named), too few cycles for the hold-out, too few samples
             left by the selection.
@@ -322,8 +407,22 @@ def identify_log(log, *, nominal: Params | None = None, model: str = "default",
     if not isinstance(log, RunLog):
         say("reading log")
         source = str(log) if source is None else source
-        log = read_log(log)
+        log = read_log(log, accept_edited_table=accept_edited_table)
     source = "RunLog" if source is None else source
+    if log.meta["profile"]["period_s"] is None:
+        raise LogFormatError(source, "the sidecar's profile.period_s is null (a non-periodic "
+                             "run): identification splits a log into cycles for the hold-out "
+                             "and the cutoff cross-validation; set profile.period_s [s] in the "
+                             "sidecar (for a TDMS import: the mapping's profile.period_s)",
+                             kind="sidecar_invalid")
+    checks = None
+    if consistency_checks:
+        att = check_attitude(log, nominal, source=source)
+        if not att.ok:
+            raise LogConsistencyError(att.message)
+        checks = {"attitude": att.to_json_dict(),
+                  "timing": {"torque_timing": log.meta["torque_timing"],
+                             "load_timing": log.meta["load_timing"]}}
     n_cyc = log.cycles()
     if n_cyc - holdout < 1:
         raise ValueError(f"{source}: {n_cyc} whole cycle(s) of {log.meta['profile']['period_s']}"
@@ -339,9 +438,10 @@ def identify_log(log, *, nominal: Params | None = None, model: str = "default",
         period = float(log.meta["profile"]["period_s"] or 1.0)
         # alternate cycles; a single fitting cycle is split into alternate half cycles
         fold_s = period if n_cyc - holdout >= 2 else period / 2
-        cutoff_choice = select_cutoff(
-            train_log, nominal, prep, spec=lin_spec, fold_s=fold_s,
-            progress=lambda label: say(f"cross-validating the derivative cutoff: {label}"))
+        with _fk_names(source):
+            cutoff_choice = select_cutoff(
+                train_log, nominal, prep, spec=lin_spec, fold_s=fold_s,
+                progress=lambda label: say(f"cross-validating the derivative cutoff: {label}"))
         cutoff_hz = cutoff_choice.cutoff_hz
         notes.append(f"derivative cutoff {cutoff_hz:g} Hz chosen by cross-validation "
                      f"({cutoff_choice.folds}; table below)")
@@ -350,7 +450,8 @@ def identify_log(log, *, nominal: Params | None = None, model: str = "default",
 
     t0 = time.perf_counter()
     say(f"derivatives ({prep.derivatives}, {cutoff_hz:g} Hz)")
-    fitting = prepare_data(train_log, nominal, cutoff_hz, prep, spec=lin_spec)
+    with _fk_names(source):
+        fitting = prepare_data(train_log, nominal, cutoff_hz, prep, spec=lin_spec)
     data, gains = fitting.data, fitting.gains
     if prep.min_screw_speed > 0:
         notes.append(f"fit on {data.n_samples} of {fitting.n_processed} samples: those with "
@@ -365,6 +466,14 @@ def identify_log(log, *, nominal: Params | None = None, model: str = "default",
                      + " (mean kept at 1; their uncertainty is added to the linear fits' "
                      "covariance)")
     timings["derivatives"] = time.perf_counter() - t0
+    if checks is not None:
+        t0 = time.perf_counter()
+        say("torque-timing check")
+        checks["timing"].update(torque_timing_check(train_log, nominal, cutoff_hz, prep,
+                                                    lin_spec, data))
+        if checks["timing"]["warning"]:
+            notes.append("WARNING: " + checks["timing"]["warning"])
+        timings["timing_check"] = time.perf_counter() - t0
     dhash = f"{log.content_hash()}:cycles[0:{n_cyc - holdout})"
 
     cal_std = prep.torque_calibration_std / math.sqrt(3.0) if gains is not None else 0.0
@@ -410,8 +519,9 @@ def identify_log(log, *, nominal: Params | None = None, model: str = "default",
     validation = {m: [] for m in methods}
     if holdout:
         say("validation: held-out cycles")
-        held = prepare_data(log.slice_cycles(n_cyc - holdout, n_cyc), nominal, cutoff_hz,
-                            prep, select=False, gains=gains)
+        with _fk_names(source):
+            held = prepare_data(log.slice_cycles(n_cyc - holdout, n_cyc), nominal, cutoff_hz,
+                                prep, select=False, gains=gains)
         for m in methods:
             validation[m].append(validate_fit(fits[m], held.data, held.t, "held-out",
                                               prep.reversal_speed))
@@ -450,7 +560,10 @@ def identify_log(log, *, nominal: Params | None = None, model: str = "default",
         "reversal_guard_s": float(prep.reversal_guard_s),
         "reversal_speed_rad_s": float(prep.reversal_speed), "n_fit_samples": data.n_samples,
         "nominal": nominal_src,
+        "torque_timing": log.meta["torque_timing"], "load_timing": log.meta["load_timing"],
+        "checks": checks,
     }
     return IdentifyRun(methods=methods, fits=fits, validation=validation, truth=truth,
                        notes=tuple(notes), config=config, timings=timings,
-                       cutoff=cutoff_choice, gains=gains, sensitivity=sensitivity, data=data)
+                       cutoff=cutoff_choice, gains=gains, sensitivity=sensitivity, data=data,
+                       checks=checks)

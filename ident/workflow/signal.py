@@ -54,6 +54,7 @@ from filterpy.kalman import KalmanFilter
 from scipy import signal as sps
 
 from ident.core.chunks import map_chunks
+from ident.core.errors import HipsimInputError
 from ident.core.linalg3 import det3, matmul, solve3
 from ident.fit.data import IdentData
 from ident.logs.validate import LOAD_TIMINGS, TORQUE_TIMINGS
@@ -102,7 +103,7 @@ _KALMAN_MODELS = {"ca": 3, "cj": 4}  # state dimension: position and d - 1 deriv
 _MAX_MODAL_COND = 1e8  # modal LTI recursion round-off ~ cond * 1e-16: keep below 1e-8
 
 
-class FKError(ValueError):
+class FKError(HipsimInputError):
     """Forward kinematics failed on some samples (the message names the first one)."""
 
 

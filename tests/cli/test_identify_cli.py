@@ -249,3 +249,77 @@ def test_cli_cutoff_argument(capsys, tmp_path):
     assert ex.value.code == 2
     assert "expected 'auto' or a number" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+# ---------------------------------------------------------------- reports a researcher can quote
+
+
+@pytest.mark.slow
+def test_report_opens_with_the_headline_and_names_each_coordinate(cli_run, clean_log):
+    _, out = cli_run
+    meta = json.loads((clean_log / "log.json").read_text())
+    report = (out / "report.md").read_text()
+    lines = report.splitlines()
+    assert lines[0] == "# hipsim identify"
+    head = "\n".join(lines[:10])
+    assert lines[2].startswith("- **Identified** the inverse dynamic model")
+    assert "**Held-out torque NRMS" in head and "quantities well determined**" in head
+    assert meta["torque_timing"] == "instant"  # the timing the report must state
+    assert (f"Timing used: torques `{meta['torque_timing']}`, load `{meta['load_timing']}`"
+            in head)
+    # each identified coordinate is named as what it is, with its unit, never as the single
+    # parameter beside a base combination
+    assert ("| slider mass + 0.5 x lever mass | `slider_mass + 0.5*lever_mass` | kg |"
+            in report)
+    assert "| lever transverse inertia combination: " in report
+    assert not any(ln.startswith(("| slider_mass |", "| platform_inertia[", "| lever_I_t |"))
+                   for ln in lines)
+    # friction has no paper value: "not given by the paper", never "0"
+    assert "| not given by the paper |" in report
+    fric = [ln for ln in lines if ln.startswith("| screw 1 Coulomb friction")]
+    assert fric and all(not ln.rstrip().endswith("| 0 |") for ln in fric)
+    assert "```" not in report  # Markdown tables throughout, no preformatted blocks
+
+
+@pytest.mark.slow
+def test_report_shows_no_gain_truth_the_log_does_not_carry(cli_run):
+    """The clean log has true_params and a seed but was not written by hipsim's simulator:
+    its torque gains are not hipsim's random draw, so no truth may be shown for them."""
+    _, out = cli_run
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["torque_gains"]["truth_scale"] is None
+    report = (out / "report.md").read_text()
+    assert "torque-gain truth not shown" in report
+    assert "the simulator's draw" not in report
+
+
+@pytest.mark.slow
+def test_export_default_output_does_not_collide(cli_run, tmp_path, capsys):
+    import shutil
+
+    _, out = cli_run
+    run = tmp_path / "run"
+    shutil.copytree(out, run)
+    before = (run / "params.json").read_bytes()
+    for fmt in ("json", "yaml"):  # as the README shows it: no --out
+        assert main(["export", str(run), "--format", fmt]) == 0, capsys.readouterr().err
+        assert (run / f"export.{fmt}").is_file()
+    assert (run / "params.json").read_bytes() == before
+    assert load_fit(run / "export.json")[1].method == load_fit(run / "params.json")[1].method
+
+
+@pytest.mark.slow
+def test_export_out_dash_writes_to_stdout(cli_run, tmp_path, monkeypatch, capsys):
+    _, out = cli_run
+    monkeypatch.chdir(tmp_path)
+    assert main(["export", str(out), "--format", "json", "--out", "-"]) == 0
+    cap = capsys.readouterr()
+    assert json.loads(cap.out) == json.loads((out / "params.json").read_text())
+    assert "wrote stdout" in cap.err
+    # 50 points, as test_export_feedforward_csv: the same compiled table, no second compile
+    assert main(["-q", "export", str(out), "--format", "feedforward-csv", "--points", "50",
+                 "--out", "-"]) == 0
+    cap = capsys.readouterr()
+    rows = cap.out.splitlines()
+    assert rows[0].startswith("phase,t_s") and len(rows) == 51
+    assert not (tmp_path / "-").exists()  # no file named "-"

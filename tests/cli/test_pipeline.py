@@ -43,8 +43,13 @@ def run_dir(tmp_path_factory):
 def test_pipeline_writes_the_whole_run(run_dir):
     for rel in ("pipeline.json", "report.md", "feedforward.csv", "data/log.csv",
                 "data/log.json", "identify/params.json", "identify/report.md",
-                "compare/comparison.csv", "compare/comparison.json"):
+                "compare/comparison.csv", "compare/comparison.json", "compare/report.md",
+                "compare/tracking_error.png", "compare/torque.png", "identify/validation.png"):
         assert (run_dir / rel).is_file(), rel
+    compare = (run_dir / "compare" / "report.md").read_text().splitlines()
+    assert compare[:3] == ["# hipsim compare", "", "## Headline"]
+    assert compare[4].startswith("- augmented-friction tracks")
+    assert any(ln.startswith("| augmented-oracle | ") for ln in compare)  # Markdown rows
     summary = json.loads((run_dir / "pipeline.json").read_text())
     assert summary["schema"] == "hipsim.pipeline/1"
     assert summary["config"]["generate"]["cycles"] == 3
@@ -80,7 +85,12 @@ def test_report_starts_with_the_headline_and_holds_the_table(run_dir):
     report = (run_dir / "report.md").read_text()
     head = report.splitlines()[:8]
     assert head[0] == "# hipsim pipeline report"
-    assert any("plain-pd / augmented-friction" in ln for ln in head)
+    assert any("augmented-friction tracks" in ln and "better than plain-pd" in ln
+               for ln in head)
+    # the identification result is in the headline too, in words; no "(b)", no "MISSED"
+    assert any(ln.startswith("- identification (") and "well determined" in ln for ln in head)
+    assert not any("(b)" in ln or "MISSED" in ln for ln in head)
+    assert "```toml" in report  # the configuration as the TOML --config reads back
     assert "## Controller comparison" in report
     for variant in ("plain-pd", "augmented-rigid", "augmented-friction", "augmented-oracle"):
         assert variant in report

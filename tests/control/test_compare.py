@@ -99,7 +99,7 @@ def test_oracle_beats_plain_pd_and_headline_ratios(result):
     assert "rigid_over_identified" not in h["ratios"]  # augmented-rigid was not run
     assert h["met"]["plain_over_identified"] == (plain / ident_b >= 5)
     assert h["oracle_gap_closed"] == pytest.approx((plain - ident_b) / (plain - oracle))
-    missed = [s for s in h["sentences"] if "MISSED" in s]
+    missed = [s for s in h["sentences"] if "short of the goal" in s]
     assert len(missed) == sum(not m for m in h["met"].values())
 
 
@@ -278,4 +278,4 @@ def test_cli_refuses_existing_output_and_reads_plain_params(tmp_path, capsys, re
     assert "--force" in capsys.readouterr().err
     assert (tmp_path / "compare" / "torque.png").read_bytes() == b"old"
     text = X.format_comparison(result[0])
-    assert all(v in text for v in VARIANTS) and "MISSED" in text
+    assert all(v in text for v in VARIANTS) and "short of the goal" in text

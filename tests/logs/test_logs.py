@@ -147,12 +147,14 @@ def _mapping(waveform: bool) -> dict:
                               "unit": "deg"}
     ch["ref_load_N"] = {"group": "Setpoints", "channel": "Ref_Load"}
     return {"schema": "hipsim.tdms-map/1", "group": "Data", "channels": ch,
-            "profile": {"name": "sine_test", "period_s": 1.0}, "notes": "from LabVIEW"}
+            "profile": {"name": "sine_test", "period_s": 1.0}, "notes": "from LabVIEW",
+            "torque_timing": "period", "load_timing": "instant"}
 
 
 def _toml(m: dict) -> str:
     """Tiny TOML writer for the mapping (tomllib reads, the stdlib does not write)."""
     out = [f'schema = "{m["schema"]}"', f'group = "{m["group"]}"', f'notes = "{m["notes"]}"',
+           f'torque_timing = "{m["torque_timing"]}"', f'load_timing = "{m["load_timing"]}"',
            "[profile]", f'name = "{m["profile"]["name"]}"',
            f'period_s = {m["profile"]["period_s"]!r}']
     for col, spec in m["channels"].items():
@@ -350,7 +352,8 @@ def test_irregular_time(csv_path):
 
 def test_small_jitter_accepted(csv_path, run):
     set_cell(csv_path, 300, "t_s", repr(0.300005))  # 5 us = 0.5 %: inside the 1 % tolerance
-    assert read_log(csv_path).t[300] == 0.300005
+    # an edited table: the sidecar's table_sha256 no longer matches, so say it on purpose
+    assert read_log(csv_path, accept_edited_table=True).t[300] == 0.300005
 
 
 def test_dropped_samples(csv_path):
