@@ -33,7 +33,8 @@ _COMMANDS = [
     "experiments.cli.cmd_sweep",
 ]
 
-_COMPILES = {"repro", "generate", "compare", "identify", "pipeline"}
+_COMPILES = {"repro", "generate", "compare", "identify", "pipeline", "design-excitation", "track",
+             "sweep"}
 """Commands whose first run compiles JAX programs: a line on stderr says so before it starts."""
 
 
