@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ctrl.rig.config_dict import check_keys, check_number
 from ident.model.params import Params
 
 __all__ = ["DriftConfig", "DRIFT_PRESETS", "drift_factors", "drifted_params", "drift_preset",
@@ -101,17 +102,9 @@ class DriftConfig:
     @classmethod
     def from_dict(cls, d) -> DriftConfig:
         """The inverse of :meth:`to_dict`; raises ValueError naming a missing/unknown key."""
-        if not isinstance(d, dict):
-            raise ValueError(f"DriftConfig.from_dict: expected a dict, got {type(d).__name__}")
-        missing = [f for f in _FIELDS if f not in d]
-        unknown = sorted(str(k) for k in d if k not in _FIELDS)
-        if missing or unknown:
-            raise ValueError(f"DriftConfig.from_dict: missing key(s) {missing}, unknown key(s) "
-                             f"{unknown}")
+        check_keys("DriftConfig.from_dict", d, _FIELDS)
         for f in _FIELDS:
-            if isinstance(d[f], bool) or not isinstance(d[f], int | float):
-                raise ValueError(f"DriftConfig.from_dict: key {f!r}: expected a number, got "
-                                 f"{d[f]!r}")
+            check_number("DriftConfig.from_dict", f, d[f])
         return cls(**{f: float(d[f]) for f in _FIELDS})
 
     def replace(self, **changes) -> DriftConfig:

@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from ctrl.rig.config_dict import check_keys
 from ctrl.rig.drift import DriftConfig, drifted_params
 from ident.core.linalg3 import solve3
 from ident.model import friction as fr
@@ -156,14 +157,8 @@ class PlantConfig:
             ValueError: ``d`` is not a mapping, a key is missing or unknown, or a value has
                 the wrong type or shape (the message names the key).
         """
-        if not isinstance(d, dict):
-            raise ValueError(f"PlantConfig.from_dict: expected a dict, got {type(d).__name__}")
         names = [f.name for f in dataclasses.fields(cls) if f.name not in ("params", "drift")]
-        missing = [n for n in names if n not in d]
-        unknown = sorted(str(k) for k in d if k not in names and k != "drift")
-        if missing or unknown:
-            raise ValueError(f"PlantConfig.from_dict: missing key(s) {missing}, unknown key(s) "
-                             f"{unknown}")
+        check_keys("PlantConfig.from_dict", d, names, optional=("drift",))
         values = {}
         for n in names:
             v = d[n]

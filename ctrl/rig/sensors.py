@@ -13,6 +13,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ctrl.rig.config_dict import check_keys, check_number
 from ctrl.rig.types import Measurement
 
 __all__ = [
@@ -106,19 +107,10 @@ class SensorConfig:
             ValueError: ``d`` is not a mapping, a key is missing or unknown, or a value is
                 not a finite number >= 0 (the message names the key).
         """
-        if not isinstance(d, dict):
-            raise ValueError(f"SensorConfig.from_dict: expected a dict, got {type(d).__name__}")
         names = [f.name for f in dataclasses.fields(cls)]
-        missing = [n for n in names if n not in d]
-        unknown = sorted(str(k) for k in d if k not in names)
-        if missing or unknown:
-            raise ValueError(f"SensorConfig.from_dict: missing key(s) {missing}, unknown "
-                             f"key(s) {unknown}")
+        check_keys("SensorConfig.from_dict", d, names)
         for n in names:
-            v = d[n]
-            if isinstance(v, bool) or not isinstance(v, int | float):
-                raise ValueError(f"SensorConfig.from_dict: key {n!r}: expected a number, got "
-                                 f"{v!r}")
+            check_number("SensorConfig.from_dict", n, d[n])
         return cls.make(**d)
 
 
