@@ -120,6 +120,9 @@ def main(argv: list[str] | None = None) -> int:
     from ident.core.runtime import enable_compile_cache
 
     enable_compile_cache()  # compiled programs are reused across runs (HIPSIM_COMPILE_CACHE)
+    from ident.core.compile_profile import install
+
+    install()  # HIPSIM_COMPILE_PROFILE=FILE: compile events as JSON lines, at exit
     return _guarded(args, silence)
 
 

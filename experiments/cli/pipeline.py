@@ -36,6 +36,15 @@ def check_target(out: Path, force: bool) -> None:
     check_run_dir(out, force, "pipeline.json", SCHEMA, "hipsim pipeline")
 
 
+def _stage_label(label: str, say: Callable[[str], None]) -> None:
+    """An identification stage starts: mark it for the compile profile; say the long ones."""
+    from ident.core.compile_profile import mark
+
+    mark(f"identify: {label}")
+    if label.startswith(("replay", "output error", "validation by")):
+        say(f"      {label}")
+
+
 def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<defaults>",
                  say: Callable[[str], None] = print, progress: bool = False) -> dict:
     """Run every stage into ``out``; returns the summary dict also saved as pipeline.json.
@@ -58,6 +67,7 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
     from ctrl.rig.sensors import SensorConfig
     from experiments.cli.compare_report import write_comparison
     from experiments.cli.identify_report import identify_rig_log, write_identify_run
+    from ident.core.compile_profile import mark
     from ident.core.version import software_version
     from ident.fit.export import feedforward_table
     from ident.workflow.prepare import PrepConfig
@@ -72,6 +82,7 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
     def fill(tmp: Path) -> tuple[dict, str]:
         # 1. the synthetic log of the simulated true rig
         t0 = time.perf_counter()
+        mark("generate")
         say(f"[1/4] generate: {cfg.generate.cycles} cycles of {cfg.generate.profile!r} on the "
             f"simulated rig (friction law {cfg.generate.friction}, seed {cfg.generate.seed})")
         _generate(cfg, tmp / "data", progress)
@@ -79,6 +90,7 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
 
         # 2. identification (+ validation on held-out cycles and another profile)
         t0 = time.perf_counter()
+        mark("identify")
         methods = cfg.identify.methods
         fc = cfg.identify.cutoff_hz
         fc_text = "a cross-validated cutoff" if fc == "auto" else f"{fc:g} Hz"
@@ -95,8 +107,7 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
                 torque_gains=cfg.identify.torque_gains,
                 torque_calibration_std=cfg.identify.torque_calibration_std),
             prior_rel_std=cfg.identify.prior_rel_std or None, structure=cfg.identify.model,
-            progress=lambda label: say(f"      {label}") if label.startswith(
-                ("replay", "output error", "validation by")) else None)
+            progress=lambda label: _stage_label(label, say))
         status = write_identify_run(ident_run, tmp / "identify")
         if status.get("params") is not None:
             raise ValueError(f"identification with {methods[0]!r} gave no usable parameters "
@@ -105,6 +116,7 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
 
         # 3. export: parameters (written by identify) and the feedforward table
         t0 = time.perf_counter()
+        mark("export")
         identified, record = load_identified(tmp / "identify" / "params.json")
         control_profile = ident.builtin_profile(cfg.control.profile)
         feedforward_table(identified, control_profile, cfg.export.feedforward_points,
@@ -113,6 +125,7 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
 
         # 4. controller comparison on the simulated rig, with the uncertainty batch
         t0 = time.perf_counter()
+        mark("compare")
         c = cfg.control
         say(f"[3/4] compare: every controller variant, {c.cycles} cycles of {c.profile!r}, "
             f"{c.uncertainty_samples} parameter draws for the uncertainty")
@@ -144,6 +157,7 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
         timings["compare_s"] = time.perf_counter() - t0
         timings["total_s"] = time.perf_counter() - t_all
 
+        mark("report")
         say("[4/4] report")
         summary = {
             "schema": SCHEMA,

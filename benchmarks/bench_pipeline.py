@@ -1,0 +1,161 @@
+"""Cold and warm latency of the main commands, each in a fresh child process, with the
+compile profile of every stage (``ident.core.compile_profile``).
+
+In one run, on the shipped defaults:
+
+1. ``hipsim pipeline`` cold: a fresh, empty compile-cache folder (``HIPSIM_COMPILE_CACHE``);
+2. ``hipsim pipeline`` warm: the same folder again, now filled by run 1;
+3. ``hipsim identify`` cold on a 5-cycle log (generated beforehand in its own cache folder);
+4. ``hipsim compare`` cold, with the time to its first line on stdout or stderr.
+
+For each pipeline stage the table splits the wall time into JAX tracing, lowering to MLIR,
+XLA compiling (programs compiled), loading compiled programs from the cache (programs
+loaded), and the rest (host work and the computation itself). The two pipelines' headlines
+(the first lines of ``report.md``) must agree, or the script exits 1. Targets of issue 20:
+warm pipeline <= 12 s, cold <= 30 s, cold identify <= 15 s, cold compare <= 20 s with a line
+within 2 s.
+
+    python benchmarks/bench_pipeline.py [--config FILE.toml] [--skip-commands] [--keep DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def _run(argv: list[str], env: dict, cwd: Path) -> tuple[float, float, str, int]:
+    """(wall [s], time to the first output line [s], output, exit status) of a child."""
+    t0 = time.perf_counter()
+    p = subprocess.Popen([sys.executable, "-m", "experiments.cli", *argv], cwd=cwd, env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    first: list[float] = []
+    lines: list[str] = []
+
+    def read():
+        for line in p.stdout:
+            if not first:
+                first.append(time.perf_counter() - t0)
+            lines.append(line)
+
+    th = threading.Thread(target=read)
+    th.start()
+    p.wait()
+    th.join()
+    wall = time.perf_counter() - t0
+    return wall, (first[0] if first else wall), "".join(lines), p.returncode
+
+
+def _env(cache: Path, profile: Path) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+           "HIPSIM_COMPILE_CACHE": str(cache), "HIPSIM_COMPILE_PROFILE": str(profile)}
+    env.pop("HIPSIM_TEST_SESSION_CACHE", None)
+    return env
+
+
+def _profile(path: Path, t_end: float | None) -> dict:
+    from ident.core.compile_profile import summarise
+
+    evts = [json.loads(x) for x in path.read_text().splitlines() if x.strip()]
+    return summarise(evts, t_end=t_end)
+
+
+def _table(title: str, prof: dict, wall: float) -> None:
+    print(f"\n{title}: {wall:.1f} s wall")
+    print(f"{'stage':<44} {'wall':>7} {'trace':>7} {'lower':>7} {'compile (n)':>13} "
+          f"{'load (n)':>11} {'rest':>7}")
+    tot = {"trace": 0.0, "lower": 0.0, "compile": 0.0, "cache_load": 0.0, "n_compiled": 0,
+           "n_loaded": 0}
+    for name, r in prof.items():
+        for k in tot:
+            tot[k] += r[k]
+        w = r.get("wall", float("nan"))
+        rest = w - r["trace"] - r["lower"] - r["compile"] - r["cache_load"]
+        print(f"{name[:44]:<44} {w:7.2f} {r['trace']:7.2f} {r['lower']:7.2f} "
+              f"{r['compile']:8.2f} ({r['n_compiled']:>2}) {r['cache_load']:6.2f} "
+              f"({r['n_loaded']:>2}) {rest:7.2f}")
+    rest = wall - tot["trace"] - tot["lower"] - tot["compile"] - tot["cache_load"]
+    print(f"{'total (incl. start-up)':<44} {wall:7.2f} {tot['trace']:7.2f} {tot['lower']:7.2f} "
+          f"{tot['compile']:8.2f} ({tot['n_compiled']:>2}) {tot['cache_load']:6.2f} "
+          f"({tot['n_loaded']:>2}) {rest:7.2f}")
+
+
+def _headline(run: Path) -> str:
+    text = (run / "report.md").read_text(encoding="utf-8").splitlines()
+    return "\n".join(text[:12])
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--config", help="pipeline configuration (default: the shipped defaults)")
+    ap.add_argument("--skip-commands", action="store_true",
+                    help="only the two pipelines (not the cold identify and compare)")
+    ap.add_argument("--keep", help="keep the run folders here (default: a temporary folder)")
+    args = ap.parse_args(argv)
+    work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="hipsim-bench-"))
+    work.mkdir(parents=True, exist_ok=True)
+    print(f"hipsim cold/warm latency ({os.cpu_count()} CPUs, {time.strftime('%Y-%m-%d %H:%M')}, "
+          f"load average {', '.join(f'{x:.1f}' for x in os.getloadavg())}); work in {work}")
+    fail = False
+    try:
+        cache = work / "cache-pipeline"
+        extra = ["--config", str(Path(args.config).resolve())] if args.config else []
+        heads = []
+        for label in ("cold", "warm"):
+            prof = work / f"profile-pipeline-{label}.jsonl"
+            out = work / f"run-{label}"
+            wall, _, text, rc = _run(["pipeline", "--out", str(out), "--force", *extra],
+                                     _env(cache, prof), work)
+            if rc != 0:
+                print(text)
+                raise SystemExit(f"pipeline ({label}): exit {rc}")
+            t_end = prof.stat().st_mtime
+            _table(f"hipsim pipeline, {label} cache", _profile(prof, t_end), wall)
+            heads.append(_headline(out))
+            target = 30.0 if label == "cold" else 12.0
+            print(f"target <= {target:g} s: {'met' if wall <= target else 'MISSED'}")
+        same = heads[0] == heads[1]
+        fail |= not same
+        print(f"\nheadlines of the cold and the warm run: {'identical' if same else 'DIFFER'}")
+        if not args.skip_commands:
+            c_gen, c_id, c_cmp = (work / f"cache-{n}" for n in ("gen", "identify", "compare"))
+            log_dir = work / "log5"
+            wall, _, text, rc = _run(["generate", "--cycles", "5", "--out", str(log_dir),
+                                      "--force"], _env(c_gen, work / "p-gen.jsonl"), work)
+            if rc != 0:
+                raise SystemExit(f"generate: exit {rc}\n{text}")
+            prof = work / "profile-identify.jsonl"
+            wall, first, text, rc = _run(["identify", str(log_dir), "--out",
+                                          str(work / "id5"), "--force"],
+                                         _env(c_id, prof), work)
+            if rc != 0:
+                raise SystemExit(f"identify: exit {rc}\n{text}")
+            _table("hipsim identify (5-cycle log), cold cache", _profile(prof, None), wall)
+            print(f"target <= 15 s: {'met' if wall <= 15 else 'MISSED'}")
+            prof = work / "profile-compare.jsonl"
+            wall, first, text, rc = _run(["compare", "--out", str(work / "cmp"), "--force"],
+                                         _env(c_cmp, prof), work)
+            if rc != 0:
+                raise SystemExit(f"compare: exit {rc}\n{text}")
+            _table("hipsim compare, cold cache", _profile(prof, None), wall)
+            print(f"first line after {first:.2f} s; targets <= 20 s and a line within 2 s: "
+                  f"{'met' if wall <= 20 and first <= 2 else 'MISSED'}")
+    finally:
+        if not args.keep:
+            shutil.rmtree(work, ignore_errors=True)
+    return 1 if fail else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
