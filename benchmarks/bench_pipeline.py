@@ -92,8 +92,9 @@ def _table(title: str, prof: dict, wall: float) -> None:
 
 
 def _headline(run: Path) -> str:
-    text = (run / "report.md").read_text(encoding="utf-8").splitlines()
-    return "\n".join(text[:12])
+    """The report's headline lines, without the one that gives the wall time."""
+    text = (run / "report.md").read_text(encoding="utf-8").splitlines()[:12]
+    return "\n".join(x for x in text if "wall time" not in x)
 
 
 def main(argv=None) -> int:

@@ -227,8 +227,10 @@ def _chunked(init, run, plant_cfg, controller, profile, n_cycles, key, sensor_cf
         if on_chunk is not None:
             on_chunk(min(k0 + chunk_steps, n), n)
     axis = np.ndim(parts[0].t) - 1  # the time axis (after any vmap batch axes)
-    return jax.tree.map(
-        lambda *xs: lax.slice_in_dim(jnp.concatenate(xs, axis=axis), 0, n, axis=axis), *parts)
+    # joined on the host (device ops here would compile one program per leaf shape)
+    return jax.tree.map(lambda *xs: jnp.asarray(np.take(
+        np.concatenate([np.asarray(x) for x in xs], axis=axis), np.arange(n), axis=axis)),
+        *parts)
 
 
 @functools.partial(jax.jit, static_argnames=("controller", "control_rate_hz"))

@@ -54,7 +54,7 @@ from ctrl.rig.collect import CollectState, collect_pd_step
 from ctrl.rig.plant import PlantConfig, plant_integrate
 from ident.fit.codes import IdentCode
 from ident.model.params import FIELD_DOCS, Params
-from ident.model.transmission import screw_state
+from ident.model.transmission import screw_state, screw_states
 from ident.workflow.signal import ident_data_from_log
 
 __all__ = [
@@ -485,7 +485,7 @@ def replay_log(log, params: Params, info: CollectorInfo, *, cutoff_hz: float = 2
     theta = np.asarray(log.theta, dtype=np.float64)
     ref_q = np.asarray(log.ref_q, dtype=np.float64)
     ref_qd, _how = reference_rates(log, source)
-    th_ref, thd_ref = jax.vmap(lambda a, b: screw_state(params, a, b))(ref_q, ref_qd)
+    th_ref, thd_ref = screw_states(params, ref_q, ref_qd)
     u, tp, vel = _replay(jnp.asarray(info.kp), jnp.asarray(info.kd), info.alpha, info.dt,
                          jnp.asarray(theta), th_ref, thd_ref)
     u = np.clip(np.asarray(u), -info.torque_limit, info.torque_limit)
@@ -504,8 +504,7 @@ def replay_log(log, params: Params, info: CollectorInfo, *, cutoff_hz: float = 2
             "'extra.collector'/'extra.plant' are not those of the run")
     d_log = ident_data_from_log(log, params, "butter", cutoff_hz, trim_s=0.0,
                                 torque_timing="instant", load_timing="instant")
-    _, sp = jax.vmap(lambda a, b: screw_state(params, a, b))(jnp.asarray(d_log.q),
-                                                             jnp.asarray(d_log.qd))
+    _, sp = screw_states(params, d_log.q, d_log.qd)
     return LogSignals(u=u, theta_prev=np.asarray(tp), vel=np.asarray(vel),
                       th_ref=np.asarray(th_ref), thd_ref=np.asarray(thd_ref),
                       q=np.asarray(d_log.q), qd=np.asarray(d_log.qd),
@@ -755,20 +754,31 @@ class Nuisance(NamedTuple):
     cov: np.ndarray
 
 
-@partial(jax.jit, static_argnames=("struct", "info_key", "spec", "index"))
-def _nuisance_jac(struct, info_key, spec, index, u, a):
-    """d residual / d (nuisance coordinates) (R, n) at u, forward mode."""
+NUISANCE_STEP = 1e-2
+"""Central-difference step of the nuisance Jacobian, in units of each nuisance coordinate's
+std: the propagation is linear over the coordinates' uncertainty, so the derivative is taken
+over a small fraction of it (the truncation error, of order step^2, is then below 1e-4 of the
+propagated variance; a step of 1e-3 gave the same std to 4 digits)."""
+
+
+def _nuisance_jac(res, params: Params, plant: PlantConfig, nuisance: Nuisance, a: _Args):
+    """d residual / d (nuisance coordinates) (R, n), central differences of the compiled
+    residual ``res(a) -> (R,)`` (no program of its own: the residual is compiled already)."""
     from ident.model.regressor import linear_coords, with_linear_coords
 
-    theta0 = linear_coords(spec, a.params)
-    idx = jnp.asarray(index)
-
-    def f(delta):
-        p = with_linear_coords(a.params, spec, theta0.at[idx].add(delta))
-        return _residual(struct, _INFO[info_key], u, a._replace(
-            params=p, plant=a.plant.replace(params=p)))
-
-    return jax.jacfwd(f)(jnp.zeros(len(index)))
+    theta0 = np.asarray(linear_coords(nuisance.spec, params))
+    sd = np.sqrt(np.maximum(np.diag(np.asarray(nuisance.cov, dtype=np.float64)), 0.0))
+    cols = []
+    for j, i in enumerate(nuisance.index):
+        h = max(NUISANCE_STEP * sd[j], 1e-9 * abs(theta0[i]), 1e-15)
+        rs = []
+        for sgn in (1.0, -1.0):
+            th = theta0.copy()
+            th[i] += sgn * h
+            p = with_linear_coords(params, nuisance.spec, jnp.asarray(th))
+            rs.append(np.asarray(res(a._replace(params=p, plant=plant.replace(params=p)))))
+        cols.append((rs[0] - rs[1]) / (2.0 * h))
+    return np.stack(cols, axis=1)
 
 
 class OEFit(NamedTuple):
@@ -911,61 +921,78 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
     # data alone (weights from the residual at the start values made the objective, and
     # with it the optimum, depend on the start: 25 starts ended up to 1.1 std apart)
     m = np.asarray(data.mask)[..., None]
-
-    def rms_of(p, pl):
-        sim = np.asarray(_rollout_jit(structure, _info_key(info), p, pl, data))
-        return np.sqrt(np.sum(((sim - np.asarray(data.u)) ** 2) * m, axis=(0, 1)) / m.sum())
-
     u_rms = np.sqrt(np.sum(np.asarray(data.u) ** 2 * m, axis=(0, 1)) / m.sum())
     data = data._replace(sqrt_w=jnp.asarray(1.0 / np.maximum(u_rms, 1e-9)))
     key = _info_key(info)
+    # one compiled residual and Jacobian for every pass: the parameters the Fisher test
+    # holds stay in the program at their start values (u = 0), and the host solves for the
+    # others on their columns (a structure without them would compile both programs again)
+    K = len(names)
+    scale = np.asarray([start_all[n] for n in names])
+    pm = np.asarray([prior[n][0] if n in prior else 0.0 for n in names])
+    pisd = np.asarray([1.0 / prior[n][1] if n in prior else 0.0 for n in names])
+    a = _Args(params=params, plant=plant, data=data, scale=jnp.asarray(scale),
+              prior_mean=jnp.asarray(pm), prior_isd=jnp.asarray(pisd))
+    rj = _res_jac_exact if jacobian == "exact" else _res_jac_fd
+    n_data = 3 * int(np.prod(np.shape(data.mask)))
+
+    def embed(v, free):
+        full = np.zeros(K)
+        full[free] = v
+        return jnp.asarray(full)
+
+    def rows(r, free):  # data rows, then the prior rows of the free parameters
+        return np.concatenate([r[:n_data], r[n_data:][free]])
+
+    def res_jac(v, free):
+        r, J = rj(structure, key, embed(v, free), a)
+        keep = np.r_[np.arange(n_data), n_data + free]
+        return rows(np.asarray(r), free), np.asarray(J)[keep][:, free]
+
     struct, held = structure, ()
-    rel_cr_all = np.full(len(names), np.nan)
+    free = np.arange(K)
+    rel_cr_all = np.full(K, np.nan)
     for first in (True, False):
-        fitted = struct.fitted
-        scale = np.asarray([start_all[n] for n in fitted])
-        pm = np.asarray([prior[n][0] if n in prior else 0.0 for n in fitted])
-        pisd = np.asarray([1.0 / prior[n][1] if n in prior else 0.0 for n in fitted])
-        a = _Args(params=params, plant=plant, data=data, scale=jnp.asarray(scale),
-                  prior_mean=jnp.asarray(pm), prior_isd=jnp.asarray(pisd))
-        rj = _res_jac_exact if jacobian == "exact" else _res_jac_fd
+        fitted = tuple(names[k] for k in free)
         u, ok, n_jac, c0, c1, r, J = _levenberg_marquardt(
-            lambda v, a=a, s=struct: _res(s, key, jnp.asarray(v), a),
-            lambda v, a=a, s=struct, rj=rj: rj(s, key, jnp.asarray(v), a),
-            np.zeros(len(fitted)), max_steps, xtol, ftol)
+            lambda v, f=free: rows(np.asarray(_res(structure, key, embed(v, f), a)), f),
+            lambda v, f=free: res_jac(v, f), np.zeros(len(free)), max_steps, xtol, ftol)
         diverged = not (math.isfinite(c1) and c1 <= DIVERGENCE_FACTOR * c0)
         if diverged:
-            u = np.zeros(len(fitted))
-        vals = scale * np.exp(u)
+            u = np.zeros(len(free))
+        vals = scale[free] * np.exp(u)
         if diverged or not (np.all(np.isfinite(J)) and np.all(np.isfinite(r))):
-            nan = np.full((len(fitted), len(fitted)), np.nan)
+            nan = np.full((len(free), len(free)), np.nan)
             cov_cr, cov_rob = nan, nan
             break
-        cov_cr, cov_rob = _covariance(J, r, vals, data, len(fitted))
+        cov_cr, cov_rob = _covariance(J, r, vals, data, len(free))
         rel = np.sqrt(np.maximum(np.diag(cov_cr), 0.0)) / np.abs(vals)
         if first:
-            for n, rv in zip(fitted, rel, strict=True):
-                rel_cr_all[names.index(n)] = rv
+            rel_cr_all[free] = rel
             weak = tuple(n for n, rv in zip(fitted, rel, strict=True) if not rv <= fisher_limit)
             if weak and len(weak) < len(fitted) and not diverged:
                 held, struct = weak, struct.without(weak)
+                free = np.asarray([k for k in range(K) if names[k] not in set(weak)])
                 continue
         break
+    u_full = embed(u, free)
     if nuisance is not None and len(nuisance.index) and not diverged and np.all(
             np.isfinite(cov_rob)):
-        Jn = np.asarray(_nuisance_jac(struct, key, nuisance.spec, tuple(nuisance.index),
-                                      jnp.asarray(u), a))
+        Jn = _nuisance_jac(lambda a1: rows(np.asarray(_res(structure, key, u_full, a1)), free),
+                           params, plant, nuisance, a)
         Jv = J / vals[None, :]
         G = -np.linalg.pinv(Jv.T @ Jv) @ (Jv.T @ Jn)
         cov_rob = cov_rob + G @ np.asarray(nuisance.cov) @ G.T
-    values = np.asarray([start_all[n] for n in names])
-    std = np.full(len(names), np.nan)
-    for k, n in enumerate(struct.fitted):
-        values[names.index(n)] = vals[k]
-        std[names.index(n)] = math.sqrt(max(cov_rob[k, k], 0.0)) if np.isfinite(
-            cov_rob[k, k]) else math.nan
+    values = scale.copy()
+    std = np.full(K, np.nan)
+    for j, k in enumerate(free):
+        values[k] = vals[j]
+        std[k] = math.sqrt(max(cov_rob[j, j], 0.0)) if np.isfinite(cov_rob[j, j]) else math.nan
     p_fit, pl_fit = _set(params, plant, names, jnp.asarray(values))
-    rms = rms_of(p_fit, pl_fit)
+    # the RMS command residual per screw at the estimate, from the data rows of the residual
+    # there (r = (sim - u) sqrt_w mask), without a rollout program of its own
+    r_fit = np.asarray(_res(structure, key, u_full, a))[:n_data].reshape(m.shape[:2] + (3,))
+    rms = np.sqrt(np.sum((r_fit / np.asarray(data.sqrt_w)) ** 2, axis=(0, 1)) / m.sum())
     if diverged:
         code, msg = IdentCode.DIVERGED, (f"diverged: final cost {c1:.3g} > "
                                          f"{DIVERGENCE_FACTOR:g} x the initial {c0:.3g}; "
@@ -983,12 +1010,15 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
                  n_windows=data.n_windows, elapsed_s=time.perf_counter() - t0)
 
 
-@partial(jax.jit, static_argnames=("struct", "info_key"))
-def _rollout_jit(struct, info_key, params, plant, data):
+@partial(jax.jit, static_argnames=("law", "substeps", "info_key"))
+def _rollout_jit(law, substeps, info_key, params, plant, data):
+    struct = OEStructure("rollout", law, ("screw_width",), substeps)
     return rollout(struct, params, plant, _INFO[info_key], data)
 
 
 def rollout_compiled(struct: OEStructure, params: Params, plant: PlantConfig,
                      info: CollectorInfo, data: OEData):
-    """:func:`rollout`, jitted (one compiled program per structure, controller and shape)."""
-    return _rollout_jit(struct, _info_key(info), params, plant, data)
+    """:func:`rollout`, jitted: one compiled program per friction law, sub-step count,
+    controller and shape (the structure's name and fitted parameters do not enter)."""
+    return _rollout_jit(struct.friction_law, struct.substeps, _info_key(info), params, plant,
+                        data)

@@ -83,9 +83,15 @@ def summarise(evts: list[dict], t_end: float | None = None) -> dict[str, dict[st
     """Seconds of trace / lower / compile (XLA) / cache_load and the number of programs
     compiled (``n_compiled``) and loaded (``n_loaded``), per stage (the stage is the last
     ``mark`` before an event; ``"(before)"`` ahead of the first). ``compile`` excludes the
-    cache loads; a stage also gets ``wall`` (its span) when ``t_end`` is given."""
+    cache loads; a stage also gets ``wall`` (the sum of its spans, each up to the next
+    mark or ``t_end``) when ``t_end`` is given. Stages come in the order of their first
+    mark; events before the first mark are ``"(before)"`` (at the front)."""
     marks = sorted((e["start"], e["name"]) for e in evts if e["event"] == "mark")
     out: dict[str, dict[str, float]] = {}
+    # stages in the order they first start; a repeated one is summed
+    for n in ["(before)"] + [n for _t, n in marks]:
+        out.setdefault(n, {"trace": 0.0, "lower": 0.0, "compile": 0.0, "cache_load": 0.0,
+                           "n_compiled": 0, "n_loaded": 0})
 
     def stage_of(t: float) -> str:
         name = "(before)"
@@ -117,5 +123,7 @@ def summarise(evts: list[dict], t_end: float | None = None) -> dict[str, dict[st
     if t_end is not None and marks:
         bounds = [t for t, _ in marks] + [t_end]
         for (t0, n), t1 in zip(marks, bounds[1:], strict=True):
-            row(n)["wall"] = t1 - t0
+            row(n)["wall"] = row(n).get("wall", 0.0) + (t1 - t0)
+    if not any(out["(before)"].values()):
+        del out["(before)"]
     return out

@@ -65,27 +65,22 @@ class Profile:
         return int(self.a.shape[-1])
 
     def angles(self, t):
-        """Gait angles, rates, accelerations at times t (...,) [s] -> three (..., 3) arrays."""
-        t = jnp.asarray(t, dtype=jnp.float64)
-        k = jnp.arange(1, self.n_harmonics + 1, dtype=jnp.float64)
-        w = 2 * jnp.pi * k / self.period  # (K,)
-        ph = t[..., None] * w  # (..., K)
-        c, s = jnp.cos(ph), jnp.sin(ph)
-        q = self.a0 + jnp.einsum("...k,ik->...i", c, self.a) + jnp.einsum(
-            "...k,ik->...i", s, self.b)
-        qd = jnp.einsum("...k,ik->...i", -s * w, self.a) + jnp.einsum(
-            "...k,ik->...i", c * w, self.b)
-        qdd = jnp.einsum("...k,ik->...i", -c * w**2, self.a) + jnp.einsum(
-            "...k,ik->...i", -s * w**2, self.b)
-        return q, qd, qdd
+        """Gait angles, rates, accelerations at times t (...,) [s] -> three (..., 3) arrays.
+
+        Host values (no tracer in ``t`` or the profile) run through one compiled program in
+        fixed-size chunks, whatever their number (op by op, every new length compiled a
+        dozen small programs); traced ones are computed inline.
+        """
+        if _on_host(self, t):
+            return _host_rows(_angles_rows, self, t)
+        return _angles(self, t)
 
     def load(self, t):
-        """Axial load [N] at times t (...,) [s]: periodic linear interpolation."""
-        t = jnp.asarray(t, dtype=jnp.float64)
-        phase = jnp.mod(t / self.period, 1.0)
-        xp = jnp.concatenate([self.load_phase, self.load_phase[:1] + 1.0])
-        fp = jnp.concatenate([self.load_values, self.load_values[:1]])
-        return jnp.interp(phase, xp, fp)
+        """Axial load [N] at times t (...,) [s]: periodic linear interpolation (host values
+        as in :meth:`angles`)."""
+        if _on_host(self, t):
+            return _host_rows(_load_rows, self, t)
+        return _load(self, t)
 
     def load_rate(self, t):
         """d(load)/dt [N/s] at times t (...,) [s] (piecewise constant)."""
@@ -103,7 +98,7 @@ class Profile:
 
     def sample(self, n: int, cycles: float = 1.0):
         """Evenly spaced times (n,) [s] over ``cycles`` cycles (end point excluded)."""
-        return jnp.arange(n) * (cycles * self.period / n)
+        return jnp.asarray(np.arange(n) * (cycles * self.period / n))
 
     def with_period(self, period: float) -> Profile:
         if not period > 0:
@@ -115,6 +110,51 @@ jax.tree_util.register_dataclass(
     Profile, data_fields=["a0", "a", "b", "load_phase", "load_values"],
     meta_fields=["period", "name"],
 )
+
+
+def _angles(profile: Profile, t):
+    t = jnp.asarray(t, dtype=jnp.float64)
+    k = jnp.arange(1, profile.n_harmonics + 1, dtype=jnp.float64)
+    w = 2 * jnp.pi * k / profile.period  # (K,)
+    ph = t[..., None] * w  # (..., K)
+    c, s = jnp.cos(ph), jnp.sin(ph)
+    q = profile.a0 + jnp.einsum("...k,ik->...i", c, profile.a) + jnp.einsum(
+        "...k,ik->...i", s, profile.b)
+    qd = jnp.einsum("...k,ik->...i", -s * w, profile.a) + jnp.einsum(
+        "...k,ik->...i", c * w, profile.b)
+    qdd = jnp.einsum("...k,ik->...i", -c * w**2, profile.a) + jnp.einsum(
+        "...k,ik->...i", -s * w**2, profile.b)
+    return q, qd, qdd
+
+
+def _load(profile: Profile, t):
+    t = jnp.asarray(t, dtype=jnp.float64)
+    phase = jnp.mod(t / profile.period, 1.0)
+    xp = jnp.concatenate([profile.load_phase, profile.load_phase[:1] + 1.0])
+    fp = jnp.concatenate([profile.load_values, profile.load_values[:1]])
+    return jnp.interp(phase, xp, fp)
+
+
+_angles_rows = jax.jit(_angles)
+_load_rows = jax.jit(_load)
+
+
+def _on_host(profile: Profile, t) -> bool:
+    """No tracer among ``t`` and the profile's arrays (a concrete, host-side call)."""
+    leaves = jax.tree_util.tree_leaves((profile, t))
+    return not any(isinstance(x, jax.core.Tracer) for x in leaves)
+
+
+def _host_rows(fn, profile: Profile, t):
+    """``fn(profile, t)`` for concrete t (...,) in chunks of :data:`ident.core.chunks.CHUNK`
+    samples (one compiled program per profile shape); outputs as JAX arrays of t's shape."""
+    from ident.core.chunks import map_chunks
+
+    t = np.asarray(t, dtype=np.float64)
+    if t.size == 0:
+        return fn(profile, t)
+    out = map_chunks(lambda x: fn(profile, x), t.reshape(-1))
+    return jax.tree_util.tree_map(lambda v: jnp.asarray(v.reshape(t.shape + v.shape[1:])), out)
 
 
 def fit_profile(phase, angles_rad, load_n, n_harmonics: int = 4, period: float = 1.0,

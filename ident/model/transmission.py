@@ -1,13 +1,16 @@
 """The lead-screw transmission between slider heights and motor angles: theta = 2 pi L_1 / p."""
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 
+from ident.core.chunks import map_chunks
 from ident.core.linalg3 import matmul
 from ident.model.leg_kinematics import kinematics
 from ident.model.params import Params
 
 __all__ = ["lead_per_radian", "screw_angles", "screw_jacobian", "screw_ratio", "screw_state",
-           "slider_heights"]
+           "screw_states", "slider_heights"]
 
 
 def screw_ratio(params: Params):
@@ -39,6 +42,18 @@ def screw_state(params: Params, q, qd=None):
     qd = jnp.zeros_like(q) if qd is None else qd
     k = kinematics(params, q, qd, jnp.zeros_like(q))
     return screw_angles(params, k.L[..., 0, :]), screw_angles(params, k.Ld)
+
+
+_screw_state_rows = jax.jit(jax.vmap(screw_state, in_axes=(None, 0, 0)))
+
+
+def screw_states(params: Params, q, qd):
+    """:func:`screw_state` of host arrays q, qd (N, 3) [rad, rad/s] -> two numpy (N, 3)
+    arrays [rad, rad/s], in fixed-size chunks (one compiled program for every N; the same
+    per-sample arithmetic as the vmapped function)."""
+    q = np.asarray(q, dtype=np.float64)
+    qd = np.asarray(qd, dtype=np.float64)
+    return map_chunks(lambda a, b: _screw_state_rows(params, a, b), q, qd)
 
 
 def screw_jacobian(params: Params, q):

@@ -7,6 +7,7 @@ docs/model.md, section "ident.model.workspace", and docs/conventions.md.
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -69,9 +70,10 @@ def is_concrete(*xs) -> bool:
 
 def workspace_report(params, k, a_margin, b_margin, what="trajectory") -> WorkspaceReport:
     rad = np.asarray(k.radicand).reshape(-1, 3)
-    a, b = singularity_margins(params, k)
-    a = np.asarray(a).reshape(-1, 3)
-    b = np.asarray(b).reshape(-1)
+    # singularity_margins on the host (device ops here compiled a program per shape)
+    a = np.asarray(k.e_lever)[..., 2].reshape(-1, 3)
+    b = (np.abs(np.asarray(k.det_Jb)) / (float(params.platform_radius) ** 2
+                                         * float(params.lever_length))).reshape(-1)
     if rad.shape[0] == 0:
         return WorkspaceReport(np.inf, 1.0, -1, -1, np.inf, -1, True, "")
     a_eff = np.where(rad < 0, -1.0, a)
@@ -104,6 +106,19 @@ def workspace_report(params, k, a_margin, b_margin, what="trajectory") -> Worksp
 _kin_jit = jax.jit(kinematics)
 
 
+class _Margins(NamedTuple):
+    radicand: jax.Array
+    e_lever: jax.Array
+    det_Jb: jax.Array
+
+
+@jax.jit
+def _margin_rows(params: Params, q):
+    z = jnp.zeros_like(q)
+    k = kinematics(params, q, z, z)
+    return _Margins(k.radicand, k.e_lever, k.det_Jb)
+
+
 def check_workspace(
     params: Params, q, a_margin: float = DEFAULT_A_MARGIN, b_margin: float = DEFAULT_B_MARGIN,
     what: str = "trajectory",
@@ -112,9 +127,17 @@ def check_workspace(
 
     Returns the report (never raises); use ``report.ok`` / ``report.message``.
     """
-    q = jnp.asarray(q, dtype=jnp.float64)
-    z = jnp.zeros_like(q)
-    return workspace_report(params, _kin_jit(params, q, z, z), a_margin, b_margin, what)
+    from ident.core.chunks import map_chunks
+
+    q = np.asarray(q, dtype=np.float64)
+    if q.shape[-1:] != (3,):
+        raise ValueError(f"check_workspace: q: expected shape (..., 3) [rad], got {q.shape}")
+    rows = q.reshape(-1, 3)
+    if rows.shape[0] == 0:
+        return WorkspaceReport(np.inf, 1.0, -1, -1, np.inf, -1, True, "")
+    # fixed-size chunks: one compiled program for every trajectory length
+    k = map_chunks(lambda x: _margin_rows(params, x), rows)
+    return workspace_report(params, k, a_margin, b_margin, what)
 
 
 def _validate_state(name, x):

@@ -61,7 +61,7 @@ from ident.logs.validate import LOAD_TIMINGS, TORQUE_TIMINGS
 from ident.model.fk_solver import FKCode, forward_kinematics
 from ident.model.leg_kinematics import kinematics
 from ident.model.params import Params
-from ident.model.transmission import lead_per_radian, screw_angles, slider_heights
+from ident.model.transmission import lead_per_radian, screw_angles
 
 __all__ = [
     "DEFAULT_AHRS_STD",
@@ -490,7 +490,7 @@ def screw_to_gait(params: Params, theta, q0=None, tol: float = 1e-12, first_samp
         if not np.isfinite(q0).all():
             i = int(np.argwhere(~np.isfinite(q0))[0][0])
             raise ValueError(f"q0: non-finite start at sample {i}")
-    L1 = np.asarray(slider_heights(params, theta))
+    L1 = theta * (float(params.screw_lead) / (2 * np.pi))  # slider_heights, on the host
     starts = np.broadcast_to(np.zeros(3) if q0 is None else q0, theta.shape)
     res = map_chunks(lambda L, s: forward_kinematics(params, L, s, tol=tol), L1, starts)
     code = np.asarray(res.code)
