@@ -196,3 +196,28 @@ def test_second_call_with_same_shapes_does_not_recompile(params, iso, traj):
     with _CompileCounter() as c:  # the counter does count: a new shape must compile
         ident.inverse_kinematics(params, q[:13], qd[:13], qdd[:13])
     assert c.n > 0
+
+
+def test_host_screw_states_equal_the_vmapped_screw_state(params, iso, traj):
+    """``screw_states`` (fixed-size chunks, one program for every N) is the vmapped
+    ``screw_state`` on the same samples (to rounding: 1e-12 rad, 1e-10 rad/s)."""
+    from ident.model.transmission import screw_state, screw_states
+
+    q, qd, _ = (np.asarray(a) for a in iso.angles(np.asarray(traj[0])))
+    th, thd = screw_states(params, q, qd)
+    th_v, thd_v = jax.vmap(lambda a, b: screw_state(params, a, b))(q, qd)
+    np.testing.assert_allclose(th, th_v, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(thd, thd_v, rtol=0, atol=1e-10)
+    assert isinstance(th, np.ndarray) and th.shape == q.shape
+
+
+def test_check_workspace_takes_one_pose_and_any_batch(params, iso, traj):
+    q = np.asarray(iso.angles(np.asarray(traj[0]))[0])
+    whole = ident.check_workspace(params, q)
+    assert whole.ok, whole.message
+    one = ident.check_workspace(params, q[0])
+    assert one.ok and one.a_sample == 0
+    batch = ident.check_workspace(params, q.reshape(-1, 1, 3))
+    assert batch.min_a_margin == whole.min_a_margin
+    with pytest.raises(ValueError, match=r"\(\.\.\., 3\)"):
+        ident.check_workspace(params, q[:, :2])

@@ -161,3 +161,21 @@ def test_user_csv_with_other_sampling_in_radians_loads(tmp_path):
     np.testing.assert_allclose(np.asarray(jax.jit(p.load)(phase * 1.2)), 1000.0 + 500 * phase,
                                rtol=1e-12)  # interpolation at the knots: round-off only
     assert ident.builtin_profile(str(path)).name == "user"
+
+
+def test_host_evaluation_equals_the_traced_one_for_every_length(iso):
+    """Host times go through one chunked program; traced ones inline: the same numbers."""
+    import jax
+
+    traced = jax.jit(lambda p, t: (*p.angles(t), p.load(t)))
+    for n in (1, 5, 4097):
+        t = np.linspace(0.0, 2.3, n)
+        host = (*iso.angles(t), iso.load(t))
+        inline = traced(iso, jnp.asarray(t))
+        for a, b in zip(host, inline, strict=True):
+            assert a.shape == b.shape
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=1e-14)
+    q, qd, qdd = iso.angles(0.25)  # a scalar time keeps the (3,) shape
+    assert q.shape == qd.shape == qdd.shape == (3,)
+    assert iso.load(np.zeros((2, 2))).shape == (2, 2)
+    assert iso.angles(np.zeros(0))[0].shape == (0, 3)

@@ -1,0 +1,66 @@
+"""ident.core.compile_profile: JAX's compile events, attributed to stages."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import pytest
+
+from ident.core import compile_profile as cp
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_summarise_attributes_events_to_the_last_mark_and_sums_repeated_stages():
+    ev = [{"event": "trace", "fun": "f", "start": 0.5, "duration": 0.1},
+          {"event": "mark", "name": "a", "start": 1.0},
+          {"event": "compile", "fun": "f", "start": 1.5, "duration": 0.2},
+          {"event": "mark", "name": "b", "start": 2.0},
+          {"event": "mark", "name": "a", "start": 3.0},
+          # a cache load inside a compile event: a load, not an XLA compile
+          {"event": "compile", "fun": "g", "start": 3.1, "duration": 0.2},
+          {"event": "cache_load", "fun": "", "start": 3.2, "duration": 0.05}]
+    s = cp.summarise(ev, t_end=4.0)
+    assert list(s) == ["(before)", "a", "b"]
+    assert s["(before)"]["trace"] == pytest.approx(0.1)
+    assert s["a"]["n_compiled"] == 1 and s["a"]["compile"] == pytest.approx(0.2)
+    assert s["a"]["n_loaded"] == 1 and s["a"]["cache_load"] == pytest.approx(0.2)
+    assert s["a"]["wall"] == pytest.approx(2.0)  # 1..2 and 3..4
+    assert s["b"]["wall"] == pytest.approx(1.0) and s["b"]["n_compiled"] == 0
+
+
+def test_no_before_row_without_events_before_the_first_mark():
+    s = cp.summarise([{"event": "mark", "name": "x", "start": 0.0}], t_end=1.0)
+    assert list(s) == ["x"]
+
+
+def test_recording_in_process_sees_a_new_program(tmp_path):
+    assert cp.install(str(tmp_path / "p.jsonl"))
+    cp.mark("here")
+    n0 = len(cp.events())
+
+    @jax.jit
+    def f(x):
+        return jnp.sin(x) * 3.0 + 1.0
+
+    f(jnp.arange(7.0)).block_until_ready()  # a shape no other test uses
+    new = cp.events()[n0:]
+    kinds = {e["event"] for e in new}
+    assert {"trace", "lower", "compile"} <= kinds
+    assert any(e["fun"].endswith("f") or "f" in e["fun"] for e in new if e["event"] == "trace")
+
+
+@pytest.mark.slow
+def test_the_cli_writes_the_profile_at_exit(tmp_path):
+    prof = tmp_path / "prof.jsonl"
+    env = {"HIPSIM_COMPILE_PROFILE": str(prof), "PATH": "/usr/bin:/bin",
+           "HIPSIM_COMPILE_CACHE": "off", "PYTHONPATH": str(ROOT)}
+    r = subprocess.run([sys.executable, "-m", "experiments.cli", "repro", "--json"], cwd=ROOT,
+                       env=env, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    ev = [json.loads(x) for x in prof.read_text().splitlines()]
+    assert any(e["event"] == "compile" for e in ev)
+    assert all(e["duration"] >= 0 for e in ev if "duration" in e)
