@@ -29,7 +29,9 @@ TRUE_PARAMS_DEFAULT = "ctrl.rig.true_rig.default_true_params()"
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--profile", default="iso14242-walking",
                    help="built-in profile name or a profile CSV (default %(default)s)")
-    p.add_argument("--period", type=float, default=1.0, help="cycle period [s] (default 1)")
+    p.add_argument("--period", type=float, default=None,
+                   help="cycle period [s] (default 1, or the period_s a profile CSV declares, "
+                        "as hipsim design-excitation writes)")
     p.add_argument("--cycles", type=int, default=20, help="cycles to log (default 20)")
     p.add_argument("--warmup-cycles", type=int, default=1,
                    help="cycles simulated and dropped before logging (default 1)")
@@ -121,9 +123,14 @@ def build(args):
     if args.ideal_sensors and given:
         raise ValueError(f"--ideal-sensors turns every sensor error off; it cannot be combined "
                          f"with {', '.join('--' + n for n in given)}")
-    if not (math.isfinite(args.period) and args.period > 0):
+    if args.period is not None and not (math.isfinite(args.period) and args.period > 0):
         raise ValueError(f"--period: expected a positive number of seconds, got {args.period}")
+    from ident.model.profiles import BUILTIN_PROFILES
+
     profile = ident.builtin_profile(args.profile, period=args.period)
+    if args.profile not in BUILTIN_PROFILES:
+        _warn_other_period(args.profile, args.period)
+    args.period = float(profile.period)  # recorded in the log's config and command line
     if args.true_params is not None:
         params = ident.load_params(args.true_params)
         params_src = str(args.true_params)
@@ -158,6 +165,19 @@ def build(args):
                         ideal_sensors=args.ideal_sensors, collector=collector,
                         command="hipsim generate " + " ".join(_argv_of(args)))
     return profile, plant, sensors, collector, config
+
+
+def _warn_other_period(path, period: float | None) -> None:
+    """A designed profile played at another period than its own leaves its limits."""
+    from ident.model.profiles import declared_period
+
+    own = declared_period(path)
+    if own is not None and period is not None and not math.isclose(period, own, rel_tol=1e-9):
+        r = own / period
+        print(f"hipsim generate: warning: --period {period:g}: {path} declares period_s = "
+              f"{own:g}; played in {period:g} s its speeds scale by {r:.3g}x and its "
+              f"accelerations by {r * r:.3g}x, outside the limits it was designed within",
+              file=sys.stderr)
 
 
 def run_config(*, profile: str, period: float, cycles: int, warmup_cycles: int, seed: int,
@@ -222,7 +242,8 @@ def command_line(**options) -> str:
 
 
 def _argv_of(args) -> list[str]:
-    out = ["--profile", args.profile, "--period", repr(float(args.period)),
+    period = 1.0 if args.period is None else args.period  # None: a built-in's 1 s
+    out = ["--profile", args.profile, "--period", repr(float(period)),
            "--cycles", str(args.cycles), "--warmup-cycles", str(args.warmup_cycles),
            "--seed", str(args.seed), "--format", args.format, "--friction", args.friction,
            "--delay", str(args.delay), "--substeps", str(args.substeps)]

@@ -1,16 +1,17 @@
 """``hipsim sweep``: run a study over a grid of seeds, noise levels, friction laws, controllers.
 
     hipsim sweep SPEC.toml --out DIR [--executor local|ray] [--address ADDR] [--num-cpus N]
-                 [--force] [--retry-failed] [--no-report]
+                 [--force] [--retry-failed] [--max-points N] [--no-report]
 
 SPEC.toml names the axes, the stages and the outputs (``docs/sweep.md``); a built-in spec is
 named ``builtin:NAME`` (``experiments/sweep/specs/NAME.toml``). DIR gets one Parquet part
 per finished point, ``results.parquet`` (one row per point), ``summary.md`` and ``plots/``
 (:mod:`experiments.sweep.store`). Running the same spec into the same DIR again resumes:
-finished points are skipped. ``--executor ray`` starts a local Ray cluster, or joins the one
-at ``--address`` (e.g. ``ray://head:10001`` or ``auto``). Exit status 0 when every point
-finished ok, 1 when some points were recorded with an error, 2 on bad input (before any task
-runs).
+finished points are skipped, and ``--max-points N`` runs only the first N pending points
+(a trial of a large study, or one slice of it). ``--executor ray`` starts a local Ray
+cluster, or joins the one at ``--address`` (e.g. ``ray://head:10001`` or ``auto``). Exit
+status 0 when every point finished ok, 1 when some points were recorded with an error, 2 on
+bad input (before any task runs).
 """
 
 from __future__ import annotations
@@ -37,6 +38,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="discard another spec's results in --out")
     p.add_argument("--retry-failed", action="store_true",
                    help="run again the points recorded with an error")
+    p.add_argument("--max-points", type=int, default=None, metavar="N",
+                   help="run only the first N pending points now (a trial run; the next run "
+                        "resumes the rest)")
     p.add_argument("--no-report", action="store_true", help="skip summary.md and the plots")
 
 
@@ -54,5 +58,6 @@ def run(args: argparse.Namespace) -> int:
     res = run_sweep(spec, args.out, executor=args.executor, address=args.address,
                     force=args.force, retry_failed=args.retry_failed, num_cpus=args.num_cpus,
                     report=not args.no_report, progress=not quiet,
+                    max_points=args.max_points,
                     say=(lambda _line: None) if quiet else None)
     return 1 if res.n_error else 0

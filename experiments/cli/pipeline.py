@@ -199,14 +199,16 @@ def _generate(cfg: PipelineConfig, folder: Path, progress: bool = False):
     from experiments.cli import cmd_generate
 
     g = cfg.generate
-    warmup, period, fmt = 1, 1.0, "csv"
+    warmup, fmt = 1, "csv"
     true_params = Path(g.true_params) if g.true_params else None
-    profile = ident.builtin_profile(g.profile, period=period)
+    profile = ident.builtin_profile(g.profile)  # a built-in in 1 s, a CSV at its period_s
+    period = float(profile.period)
     plant = _true_plant(cfg)
     sensors = SensorConfig.ideal() if g.ideal_sensors else SensorConfig.default()
     collector = default_collector(profile)
     command = cmd_generate.command_line(
-        profile=g.profile, cycles=g.cycles, seed=g.seed, friction=g.friction, delay=g.delay,
+        profile=g.profile, period=period, cycles=g.cycles, seed=g.seed, friction=g.friction,
+        delay=g.delay,
         ideal_sensors=g.ideal_sensors, true_params=true_params)
     with cmd_generate.cycle_progress(warmup + g.cycles, progress) as bar:
         log = generate_log(plant, sensors, profile, g.cycles, g.seed, skip_cycles=warmup,

@@ -26,7 +26,8 @@ class SweepOutcome:
     Attributes:
         out: the folder; table: the consolidated result table (pyarrow).
         n_points: points of the spec; n_skipped: already done before this run;
-        n_run: rows written by this run; n_error: rows with status "error" in the table.
+        n_run: rows written by this run; n_error: rows with status "error" in the table;
+        n_left: points still to run after this run (``max_points``, or failed tasks).
         wall_s: [s] wall time of this run (checks to report); mode: "new", "resume" or
         "replace".
     """
@@ -39,6 +40,7 @@ class SweepOutcome:
     n_error: int
     wall_s: float
     mode: str
+    n_left: int = 0
 
 
 def run_sweep(spec: SweepSpec | str | Path, out, *, executor: str = "local",
@@ -46,7 +48,7 @@ def run_sweep(spec: SweepSpec | str | Path, out, *, executor: str = "local",
               num_cpus: int | None = None, report: bool = True,
               task_fn: Callable | None = None, compile_cache: str | None | bool = True,
               say: Callable[[str], None] | None = None,
-              progress: bool = True) -> SweepOutcome:
+              progress: bool = True, max_points: int | None = None) -> SweepOutcome:
     """Run a sweep into ``out``, resuming what an earlier run of the same spec left.
 
     Args:
@@ -63,6 +65,10 @@ def run_sweep(spec: SweepSpec | str | Path, out, *, executor: str = "local",
             ``hipsim`` default folder, ``HIPSIM_COMPILE_CACHE``), a folder, or None/False.
         say: status lines (default: stderr).
         progress: a tqdm bar on stderr when it is a terminal.
+        max_points: run at most this many of the pending points, in spec order, now (a
+            trial run of a large study, or one slice of it; the next run resumes). A task
+            that batches several points runs whole, so the last task may take the count a
+            little past it. None: every pending point.
 
     Raises:
         SpecError (a ValueError): bad spec. FileExistsError: ``out`` holds another spec's
@@ -70,6 +76,9 @@ def run_sweep(spec: SweepSpec | str | Path, out, *, executor: str = "local",
         Ray missing, a Ray address that does not answer.
     """
     t_all = time.perf_counter()
+    if max_points is not None and (isinstance(max_points, bool)
+                                   or not isinstance(max_points, int) or max_points < 1):
+        raise ValueError(f"--max-points: expected an integer >= 1, got {max_points!r}")
     say = say or (lambda s: print(s, file=sys.stderr))
     if not isinstance(spec, SweepSpec):
         spec = load_spec(spec)
@@ -99,8 +108,16 @@ def run_sweep(spec: SweepSpec | str | Path, out, *, executor: str = "local",
         todo = [t for t in tasks if any(p.key not in done for p in t.points)]
         n_skip = sum(p.key in done for p in points)
         n_todo = len(points) - n_skip
-        say(f"sweep {spec.name!r}: {len(points)} points in {len(tasks)} tasks, {n_skip} "
-            f"already done, {n_todo} to run ({executor})")
+        if max_points is not None and n_todo > max_points:
+            todo = _first_points(todo, done, max_points)
+            n_now = sum(p.key not in done for t in todo for p in t.points)
+            say(f"sweep {spec.name!r}: {len(points)} points in {len(tasks)} tasks, {n_skip} "
+                f"already done, {n_now} of the {n_todo} pending to run now (--max-points "
+                f"{max_points}; run again to resume) ({executor})")
+            n_todo = n_now
+        else:
+            say(f"sweep {spec.name!r}: {len(points)} points in {len(tasks)} tasks, {n_skip} "
+                f"already done, {n_todo} to run ({executor})")
         written = [0]
         bar = _bar(n_todo) if progress else None
         t_run = time.perf_counter()
@@ -126,6 +143,7 @@ def run_sweep(spec: SweepSpec | str | Path, out, *, executor: str = "local",
             bar.close()
         run_s = time.perf_counter() - t_run
         table = store.consolidate()
+        n_left = len(points) - len(store.done())
         n_err = sum(s != "ok" for s in table.column("status").to_pylist()) if (
             "status" in table.column_names) else 0
         wall = time.perf_counter() - t_all
@@ -135,11 +153,23 @@ def run_sweep(spec: SweepSpec | str | Path, out, *, executor: str = "local",
             write_report(spec, table, Path(out), wall_s=wall, run_s=run_s, executor=executor)
     finally:
         store.close()
-    say(f"sweep {spec.name!r}: {written[0]} points run, {n_err} with errors, "
+    left = f", {n_left} left (run again to resume)" if n_left else ""
+    say(f"sweep {spec.name!r}: {written[0]} points run, {n_err} with errors{left}, "
         f"{time.perf_counter() - t_all:.1f} s; table {Path(out) / 'results.parquet'}")
     return SweepOutcome(out=Path(out), table=table, n_points=len(points), n_skipped=n_skip,
                         n_run=written[0], n_error=n_err, wall_s=time.perf_counter() - t_all,
-                        mode=mode)
+                        mode=mode, n_left=n_left)
+
+
+def _first_points(todo: list, done, n: int) -> list:
+    """The leading tasks of ``todo`` that hold the first ``n`` pending points (whole tasks)."""
+    out, count = [], 0
+    for t in todo:
+        if count >= n:
+            break
+        out.append(t)
+        count += sum(p.key not in done for p in t.points)
+    return out
 
 
 def _cache_dir(compile_cache) -> str | None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,6 +24,7 @@ __all__ = [
     "Profile",
     "ProfileError",
     "load_profile_csv",
+    "declared_period",
     "fit_profile",
     "iso14242_walking",
     "sinusoid_profile",
@@ -196,14 +198,18 @@ _DEG_MIN_SPAN = 1.0
 
 PROFILE_CSV_MARK = "# hipsim-profile"
 """First line of a profile CSV written by :func:`write_profile_csv`: ``# hipsim-profile
-n_harmonics=K``. The loader then fits exactly K harmonics (the file's own series), whatever
-count the caller asks for; files without the line load as before."""
+n_harmonics=K period_s=T``. The loader then fits exactly K harmonics (the file's own series),
+whatever count the caller asks for, and plays the cycle in T seconds unless the caller gives
+a period (a designed excitation is only within the rig's limits at its own period);
+``period_s`` is optional (files written before it load at 1 s), and files without the line
+load as before."""
 
 
-def _declared_harmonics(path: Path, text: str) -> int | None:
+def _declared(path: Path, text: str) -> tuple[int | None, float | None]:
+    """(n_harmonics, period_s) of the file's ``# hipsim-profile`` line, (None, None) without."""
     first = text.lstrip().splitlines()[0] if text.strip() else ""
     if not first.startswith(PROFILE_CSV_MARK):
-        return None
+        return None, None
     fields = dict(f.split("=", 1) for f in first[len(PROFILE_CSV_MARK):].split() if "=" in f)
     try:
         k = int(fields["n_harmonics"])
@@ -212,7 +218,30 @@ def _declared_harmonics(path: Path, text: str) -> int | None:
                            f"{first!r}") from None
     if k < 0:
         raise ProfileError(f"{path}: line 1: n_harmonics must be >= 0, got {k}")
-    return k
+    period = None
+    if "period_s" in fields:
+        try:
+            period = float(fields["period_s"])
+        except ValueError:
+            period = math.nan
+        if not (math.isfinite(period) and period > 0):
+            raise ProfileError(f"{path}: line 1: period_s must be a positive number of "
+                               f"seconds, got {fields['period_s']!r}")
+    return k, period
+
+
+def declared_period(path) -> float | None:
+    """[s] The cycle period a profile CSV declares (``period_s``), or None.
+
+    Raises:
+        ProfileError: an unreadable file or a malformed ``# hipsim-profile`` line.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise ProfileError(f"{path}: cannot read ({err.strerror})") from None
+    return _declared(path, text)[1]
 
 
 def _read_table(path: Path):
@@ -229,9 +258,16 @@ def _read_table(path: Path):
     return [h.strip() for h in rows[0]], rows[1:]
 
 
-def load_profile_csv(path, n_harmonics: int = 4, period: float = 1.0,
+def load_profile_csv(path, n_harmonics: int = 4, period: float | None = None,
                      name: str | None = None) -> Profile:
     """Load a profile CSV (format: docs/model.md) and fit it.
+
+    Args:
+        path: the CSV.
+        n_harmonics: harmonics fitted to the angles (a file's declared count wins).
+        period: [s] cycle period; None: the ``period_s`` the file declares
+            (:data:`PROFILE_CSV_MARK`), else 1 s.
+        name: the profile's name (default the file's stem).
 
     Raises:
         ProfileError: naming the file, column and row for missing or unknown columns,
@@ -242,11 +278,13 @@ def load_profile_csv(path, n_harmonics: int = 4, period: float = 1.0,
     path = Path(path)
     header, rows = _read_table(path)
     try:
-        declared = _declared_harmonics(path, path.read_text())
+        declared, declared_t = _declared(path, path.read_text())
     except OSError as err:
         raise ProfileError(f"{path}: cannot read ({err.strerror})") from None
     if declared is not None:
         n_harmonics = declared
+    if period is None:
+        period = 1.0 if declared_t is None else declared_t
     unit = None
     for u in ("deg", "rad"):
         if all(f"{c}_{u}" in header for c in _ANGLE_COLS):
@@ -375,9 +413,10 @@ def write_profile_csv(profile: Profile, path, overwrite: bool = False) -> Path:
     """Write ``profile`` as a profile CSV that :func:`load_profile_csv` loads back exactly.
 
     Rows at the profile's load phases (``phase, fe_rad, aa_rad, ier_rad, load_n``, 17
-    significant digits), after the line ``# hipsim-profile n_harmonics=K`` so the loader fits
-    the same K harmonics: the angles come back to rounding (at least 2K + 1 rows needed) and
-    the load samples exactly. Written atomically (:mod:`ident.core.atomic`).
+    significant digits), after the line ``# hipsim-profile n_harmonics=K period_s=T`` so the
+    loader fits the same K harmonics and plays the cycle at the same period: the angles come
+    back to rounding (at least 2K + 1 rows needed) and the load samples exactly. Written
+    atomically (:mod:`ident.core.atomic`).
 
     Raises:
         ProfileError: fewer load samples than 2K + 1.
@@ -393,7 +432,8 @@ def write_profile_csv(profile: Profile, path, overwrite: bool = False) -> Path:
     q, _, _ = profile.angles(jnp.asarray(ph * profile.period))
     q = np.asarray(q)
     ld = np.asarray(profile.load_values, dtype=np.float64)
-    lines = [f"{PROFILE_CSV_MARK} n_harmonics={k}", "phase,fe_rad,aa_rad,ier_rad,load_n"]
+    lines = [f"{PROFILE_CSV_MARK} n_harmonics={k} period_s={float(profile.period)!r}",
+             "phase,fe_rad,aa_rad,ier_rad,load_n"]
     lines += [",".join(f"{v:.17g}" for v in (ph[i], *q[i], ld[i])) for i in range(ph.size)]
     return atomic_write_text(path, "\n".join(lines) + "\n", overwrite=overwrite)
 
@@ -430,10 +470,16 @@ BUILTIN_PROFILES = {
 }
 
 
-def builtin_profile(name_or_path: str, n_harmonics: int = 4, period: float = 1.0) -> Profile:
-    """A built-in profile by name (``BUILTIN_PROFILES``) or a user CSV by path."""
+def builtin_profile(name_or_path: str, n_harmonics: int = 4,
+                    period: float | None = None) -> Profile:
+    """A built-in profile by name (``BUILTIN_PROFILES``) or a user CSV by path.
+
+    ``period`` [s]: None plays a built-in in 1 s and a CSV at the period it declares
+    (:func:`load_profile_csv`).
+    """
     if name_or_path in BUILTIN_PROFILES:
-        return BUILTIN_PROFILES[name_or_path](n_harmonics=n_harmonics, period=period)
+        return BUILTIN_PROFILES[name_or_path](n_harmonics=n_harmonics,
+                                              period=1.0 if period is None else period)
     p = Path(name_or_path)
     if p.suffix.lower() == ".csv" or p.exists():
         return load_profile_csv(p, n_harmonics, period)

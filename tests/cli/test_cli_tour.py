@@ -1,20 +1,23 @@
 """The README's CLI tour (section "The CLI") runs as written.
 
 Every line of the tour's ``bash`` block must parse with the real parser (the options it
-shows exist, with the values it gives), and the commands that fit the test budget run end
-to end on a small log: ``--help``, ``repro`` (text, ``--json``, ``--plot``), ``generate``
-(3 cycles instead of 20: the "small log"), ``identify --model smooth`` of that log and
-``export`` of the run as the README writes them. The output-error ``identify``, ``compare``,
-the LuGre lines and ``pipeline`` are each run on small inputs by their own slow tests
-(tests/cli/test_identify_reversals_cli.py, tests/control/test_compare.py,
-tests/cli/test_pipeline.py); here they are parsed only.
+shows exist, with the values it gives), and one slow test runs every line, in order, in one
+folder and one process, as the README writes it, on a small log: ``--cycles 20`` becomes
+``--cycles 3`` (the only change to any line). What the tour takes from outside hipsim is
+made first, as a lab would have it: the checkout's ``experiments/configs`` (the pipeline
+line names it), a LabVIEW TDMS recording ``rig/walk.tdms`` with its channel map (written
+with nptdms from the tour's own ``data20`` log, in degrees, N mm and kN) and ``blocks/``,
+four one-cycle block logs of a simulated wear test for ``track``. The sweep line is the
+tour's trial run (``--max-points 2``) on a real local Ray cluster.
 """
 
 import json
+import math
 import re
 import shlex
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from experiments.cli import app
@@ -64,33 +67,113 @@ def _small(argv: list[str]) -> list[str]:
     return out
 
 
+def _write_labview_tdms(log, folder: Path) -> None:
+    """``folder/walk.tdms`` and ``folder/map.json``: ``log`` as a LabVIEW VI would record it.
+
+    Waveform channels (``wf_increment``, ``wf_start_time``) in the units a rig's VI uses:
+    screw angles in degrees, torques in N mm, load in kN, AHRS and set points in degrees.
+    """
+    from nptdms import ChannelObject, GroupObject, RootObject, TdmsWriter
+
+    folder.mkdir()
+    deg = 180.0 / math.pi
+    wf = {"wf_increment": 1.0 / log.sample_rate, "wf_start_offset": 0.0,
+          "wf_start_time": np.datetime64("2026-12-01T09:30:00")}
+    chans, ch = [], {}
+    for i in range(3):
+        chans += [ChannelObject("Data", f"Motor{i + 1}_Angle", log.theta[:, i] * deg, wf),
+                  ChannelObject("Data", f"Motor{i + 1}_Torque", log.tau[:, i] * 1e3, wf)]
+        ch[f"theta{i + 1}_rad"] = {"channel": f"Motor{i + 1}_Angle", "unit": "deg"}
+        ch[f"tau{i + 1}_Nm"] = {"channel": f"Motor{i + 1}_Torque", "scale": 0.001}
+    chans.append(ChannelObject("Data", "Load", log.load / 1e3, wf))
+    ch["load_N"] = {"channel": "Load", "unit": "kN"}
+    for j in range(2):
+        for k, a in enumerate(("fe", "aa", "ier")):
+            chans.append(ChannelObject("Data", f"AHRS{j + 1}_{a}",
+                                       log.attitude[:, j, k] * deg, wf))
+            ch[f"{a}{j + 1}_rad"] = {"channel": f"AHRS{j + 1}_{a}", "unit": "deg"}
+    for k, a in enumerate(("fe", "aa", "ier")):
+        chans.append(ChannelObject("Data", f"Ref_{a}", log.ref_q[:, k] * deg, wf))
+        ch[f"ref_{a}_rad"] = {"channel": f"Ref_{a}", "unit": "deg"}
+    chans.append(ChannelObject("Data", "Ref_Load", log.ref_load, wf))
+    ch["ref_load_N"] = {"channel": "Ref_Load"}
+    with TdmsWriter(folder / "walk.tdms") as w:
+        w.write_segment([RootObject({"operator": "tour"}), GroupObject("Data"), *chans])
+    (folder / "map.json").write_text(json.dumps({
+        "schema": "hipsim.tdms-map/1", "group": "Data", "channels": ch,
+        "profile": {"name": "iso14242-walking", "period_s": 1.0},
+        "torque_timing": "period", "load_timing": "instant", "notes": "tour"}))
+
+
+def _write_blocks(folder: Path) -> None:
+    import ident
+    from ctrl.rig.sensors import SensorConfig
+    from ctrl.rig.true_rig import default_plant_config
+    from experiments.studies.tracking import simulate_blocks
+    from ident.logs.runlog import write_log
+
+    folder.mkdir()
+    for b, log in enumerate(simulate_blocks(default_plant_config(), SensorConfig.default(),
+                                            ident.iso14242_walking(), 4, 1, 0)):
+        write_log(log, folder / f"block{b:03d}.csv")
+
+
+def _check(argv: list[str], cwd: Path, out: str) -> None:
+    """What each command must have written (beyond exit status 0)."""
+    import pyarrow.parquet as pq
+
+    from ident.logs.runlog import read_log
+
+    cmd = argv[0]
+    o = cwd / argv[argv.index("--out") + 1] if "--out" in argv else None
+    if cmd == "repro" and "--json" in argv:
+        assert "paper" in json.loads(out)  # only JSON on stdout
+    elif cmd == "repro" and "--plot" in argv:
+        assert (cwd / argv[argv.index("--plot") + 1] / "repro_torque_parts.png").is_file()
+    elif cmd in ("generate", "import-tdms"):
+        log = read_log(o / "log.csv")
+        assert log.n_samples > 0 and np.all(np.isfinite(log.tau))
+        if cmd == "generate" and "exc/profile.csv" in argv:  # at the designed 2 s period
+            assert json.loads((o / "config.json").read_text())["period_s"] == 2.0
+    elif cmd == "identify":
+        assert (o / "params.json").is_file()
+        assert (o / "report.md").read_text().startswith("# hipsim identify\n\n- **Identified**")
+    elif cmd == "export":
+        fmt = argv[argv.index("--format") + 1]
+        assert (cwd / argv[1] / f"export.{fmt}").is_file()
+    elif cmd == "compare":
+        folder = o if o is not None else cwd / Path(argv[argv.index("--params") + 1]).parent \
+            / "compare"
+        assert (folder / "report.md").is_file() and (folder / "comparison.json").is_file()
+    elif cmd in ("pipeline", "design-excitation", "track"):
+        assert (o / ("profile.csv" if cmd == "design-excitation" else "report.md")).is_file() \
+            or any(o.iterdir())
+    elif cmd == "sweep":
+        t = pq.read_table(o / "results.parquet")
+        assert t.num_rows == 2 and set(t.column("status").to_pylist()) == {"ok"}
+
+
 @pytest.mark.slow
-def test_the_cheap_tour_commands_run_as_written(tmp_path, monkeypatch, capsys):
+@pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")  # ray.init forks its helpers
+def test_the_tour_runs_as_written(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("ray")
     monkeypatch.chdir(tmp_path)
+    (tmp_path / "experiments").mkdir()
+    (tmp_path / "experiments" / "configs").symlink_to(ROOT / "experiments" / "configs")
     ran = []
     for argv in TOUR:
-        if argv[0] == "repro":
-            assert app.main(argv) == 0, argv
-            out = capsys.readouterr().out
-            if "--json" in argv:
-                assert "paper" in json.loads(out)  # only JSON on stdout
-            ran.append(argv)
-    assert (tmp_path / "out" / "repro_torque_parts.png").is_file()
-    gen = next(a for a in TOUR if a[0] == "generate" and "lugre" not in a)
-    assert app.main(_small(gen)) == 0
-    data = gen[gen.index("--out") + 1]
-    smooth = next(a for a in TOUR if a[0] == "identify" and "smooth" in a)
-    assert smooth[1] == data  # the tour identifies the log it generated
-    rc = app.main(smooth)
-    err = capsys.readouterr().err
-    assert rc == 0, err
-    run = smooth[smooth.index("--out") + 1]
-    report = (tmp_path / run / "report.md").read_text()
-    assert report.startswith("# hipsim identify\n\n- **Identified**")
-    export = next(a for a in TOUR if a[0] == "export")
-    export = [run if x == export[1] else x for x in export]  # the smooth run's folder
-    assert app.main(export) == 0, capsys.readouterr().err
-    fmt = export[export.index("--format") + 1]
-    assert (tmp_path / run / f"export.{fmt}").is_file()
-    ran += [gen, smooth, export]
-    assert len(ran) >= 6
+        if argv == ["--help"]:
+            continue  # test_every_tour_line_parses runs it
+        if argv[0] == "import-tdms":
+            from ident.logs.runlog import read_log
+
+            _write_labview_tdms(read_log(tmp_path / "data20" / "log.csv"), tmp_path / "rig")
+        if argv[0] == "track":
+            _write_blocks(tmp_path / "blocks")
+        small = _small(argv)
+        rc = app.main(small)
+        out, err = capsys.readouterr()
+        assert rc == 0, (small, err[-2000:])
+        _check(small, tmp_path, out)
+        ran.append(argv[0])
+    assert sorted(set(ran)) == sorted({a[0] for a in TOUR} - {"--help"})

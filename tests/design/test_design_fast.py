@@ -161,6 +161,50 @@ def test_profile_csv_round_trip_keeps_every_harmonic(tmp_path):
         load_profile_csv(bad)
 
 
+def test_a_designed_profile_plays_at_its_own_period(tmp_path):
+    """The file declares period_s: no period given plays it in T, a given period wins."""
+    from ident.model.profiles import declared_period
+
+    traj, _ = _traj(K=5, KF=3, T=2.5)
+    path = write_profile_csv(to_profile(traj, n_load=64), tmp_path / "p.csv")
+    assert path.read_text().splitlines()[0] == "# hipsim-profile n_harmonics=5 period_s=2.5"
+    assert declared_period(path) == 2.5
+    assert load_profile_csv(path).period == 2.5
+    assert ident.builtin_profile(str(path)).period == 2.5
+    assert load_profile_csv(path, period=1.0).period == 1.0
+    assert ident.builtin_profile("iso14242-walking").period == 1.0
+    old = tmp_path / "old.csv"  # written before period_s: 1 s as before
+    old.write_text(path.read_text().replace(" period_s=2.5", ""))
+    assert declared_period(old) is None and load_profile_csv(old).period == 1.0
+    for bad in ("0", "-2", "nan", "two"):
+        f = tmp_path / f"bad{bad}.csv"
+        f.write_text(path.read_text().replace("period_s=2.5", f"period_s={bad}"))
+        with pytest.raises(ProfileError, match=f"{f.name}: line 1: period_s must be a "
+                                               "positive number"):
+            load_profile_csv(f)
+
+
+def test_generate_warns_when_a_designed_profile_is_played_faster(tmp_path, capsys):
+    import argparse
+
+    from experiments.cli import cmd_generate
+
+    traj, _ = _traj(K=5, KF=3, T=2.5)
+    path = write_profile_csv(to_profile(traj, n_load=64), tmp_path / "p.csv")
+    parser = argparse.ArgumentParser()
+    cmd_generate.add_arguments(parser)
+    for argv, warned in ((["--profile", str(path), "--out", "x"], False),
+                         (["--profile", str(path), "--period", "2.5", "--out", "x"], False),
+                         (["--profile", str(path), "--period", "1", "--out", "x"], True)):
+        args = parser.parse_args(argv)
+        cmd_generate.build(args)  # the set-up only: profile, plant, sensors, collector
+        err = capsys.readouterr().err
+        assert ("declares period_s = 2.5; played in 1 s its speeds scale by 2.5x and its "
+                "accelerations by 6.25x" in err) is warned, (argv, err)
+        if not warned:
+            assert args.period == 2.5  # recorded in the log's config and command
+
+
 def test_profile_without_mark_loads_as_before(iso):
     # the shipped ISO CSV has no mark line: same 4-harmonic fit as ever
     again = ident.model.profiles.load_profile_csv(

@@ -72,6 +72,31 @@ def test_resume_skips_finished_points_and_never_duplicates(tmp_path):
     assert _rows(read_results(tmp_path / "o")) == ref
 
 
+def test_max_points_runs_a_slice_and_the_next_run_resumes(tmp_path):
+    spec = parse_spec(TEXT)
+    full = run_sweep(spec, tmp_path / "ref", task_fn=fake_task([]), **QUIET)
+    calls, lines = [], []
+    quiet = {**QUIET, "say": lines.append}
+    first = run_sweep(spec, tmp_path / "o", task_fn=fake_task(calls), max_points=4, **quiet)
+    # tasks hold 3+2 points per noise level: 4 points take the first two tasks whole (5)
+    assert calls == [0, 1] and first.n_run == 5 and first.n_left == 5
+    assert "5 of the 10 pending to run now (--max-points 4" in lines[0]
+    assert "5 left (run again to resume)" in lines[-1]
+    calls.clear()
+    second = run_sweep(spec, tmp_path / "o", task_fn=fake_task(calls), max_points=1, **QUIET)
+    assert calls == [2] and second.n_skipped == 5 and second.n_left == 2
+    rest = run_sweep(spec, tmp_path / "o", task_fn=fake_task(calls), max_points=100, **QUIET)
+    assert calls == [2, 3] and rest.n_left == 0 and _rows(rest.table) == _rows(full.table)
+
+
+@pytest.mark.parametrize("bad", [0, -1, 1.5, True])
+def test_max_points_must_be_a_positive_integer(tmp_path, bad):
+    with pytest.raises(ValueError, match="--max-points: expected an integer >= 1"):
+        run_sweep(parse_spec(TEXT), tmp_path / "o", task_fn=fake_task([]), max_points=bad,
+                  **QUIET)
+    assert not (tmp_path / "o").exists()  # refused before the folder is made
+
+
 def test_a_failing_task_is_retried_once_then_recorded(tmp_path):
     spec = parse_spec(TEXT)
     attempts = {}
