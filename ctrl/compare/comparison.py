@@ -139,20 +139,32 @@ def _variants_chunk(st, identified, lugre, plant, profile, key, sensors, carry, 
                                        _rate(st)), carry)
 
 
+# The variants that are the augmented PD of some parameter set (the structure of variant (b),
+# :func:`ctrl.control.controllers.augmented_friction`, with other Params): they run as lanes
+# of the draws' program, their parameters data, not as branches of the bank.
+_AUGMENTED_FAMILY = {
+    "augmented-rigid": lambda identified, true: C.rigid_body_params(identified),
+    "augmented-friction": lambda identified, true: identified,
+    "augmented-oracle": lambda identified, true: true,
+}
+
+
 @functools.partial(jax.jit, static_argnames="st")
-def _draws_init(st, draws, plant, profile, key, sensors):
+def _lanes_init(st, lanes, plant, profile, key, sensors):
     return batch_map(lambda p: sim_init(plant, C.augmented_friction(p, st.design), profile,
-                                        key, sensors, _rate(st)), draws)
+                                        key, sensors, _rate(st)), lanes)
 
 
-@functools.partial(jax.jit, static_argnames=("st", "n_steps"))
-def _draws_chunk(st, draws, plant, profile, key, sensors, carry, k0, n_steps):
+@functools.partial(jax.jit, static_argnames=("st", "n_steps", "n_full"))
+def _lanes_chunk(st, lanes, plant, profile, key, sensors, carry, k0, n_steps, n_full):
+    """The augmented PD of each lane's Params; the first ``n_full`` lanes (the variants) return
+    their whole :class:`SimResult`, the others (the draws) only q and tau."""
     def lane(p, c):
-        c, r = sim_run(plant, C.augmented_friction(p, st.design), profile, key, sensors, c,
+        return sim_run(plant, C.augmented_friction(p, st.design), profile, key, sensors, c,
                        k0, n_steps, _rate(st))
-        return c, (r.q, r.tau)
 
-    return batch_map(lane, draws, carry)
+    carry, r = batch_map(lane, lanes, carry)
+    return carry, (jax.tree.map(lambda x: x[:n_full], r), r.q[n_full:], r.tau[n_full:])
 
 
 def _chunked(init, chunk, n, stage, progress):
@@ -283,18 +295,41 @@ def run_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Pro
     if not rep.ok:
         raise ValueError(rep.message)
     n_draws = None if cov_draws is None else _check_draws(identified, cov_draws)
-    st = _Static(variants=variants, design=design)
     key = jax.random.PRNGKey(seed)
     args = (true_plant_cfg, profile, key, sensor_cfg)
     timing = {}
-
+    # two programs: the bank of the structurally different variants, and the augmented PD
+    # over lanes of Params (the augmented variants, then the draws)
+    family = tuple(v for v in variants if v in _AUGMENTED_FAMILY)
+    bank = tuple(v for v in variants if v not in _AUGMENTED_FAMILY)
+    sims = {}
     t0 = time.perf_counter()
-    out = _chunked(lambda: _variants_init(st, identified, identified_lugre, *args),
-                   lambda c, k0, m: _variants_chunk(st, identified, identified_lugre, *args,
-                                                    c, k0, m),
-                   n, "variants", progress)
+    if bank:
+        st = _Static(variants=bank, design=design)
+        out = _chunked(lambda: _variants_init(st, identified, identified_lugre, *args),
+                       lambda c, k0, m: _variants_chunk(st, identified, identified_lugre,
+                                                        *args, c, k0, m),
+                       n, "variants", progress)
+        sims.update({v: jax.tree.map(lambda x, i=i: x[i], out) for i, v in enumerate(bank)})
     timing["variants_s"] = time.perf_counter() - t0
-    sims = {v: jax.tree.map(lambda x, i=i: x[i], out) for i, v in enumerate(variants)}
+    q = tau = None
+    if family or n_draws is not None:
+        true_static = static_params(true_plant_cfg)
+        lanes = [_AUGMENTED_FAMILY[v](identified, true_static) for v in family]
+        lanes = jax.tree.map(lambda *xs: jnp.stack(xs), *lanes) if lanes else None
+        if n_draws is not None:
+            lanes = cov_draws if lanes is None else jax.tree.map(
+                lambda a, b: jnp.concatenate([a, jnp.asarray(b, a.dtype)]), lanes, cov_draws)
+        st = _Static(variants=("augmented-lanes",), design=design)
+        nf = len(family)
+        t0 = time.perf_counter()
+        full, q, tau = _chunked(lambda: _lanes_init(st, lanes, *args),
+                                lambda c, k0, m: _lanes_chunk(st, lanes, *args, c, k0, m, nf),
+                                n, "variants" if n_draws is None else "uncertainty", progress)
+        sims.update({v: jax.tree.map(lambda x, i=i: x[i], full) for i, v in enumerate(family)})
+        timing["variants_s" if n_draws is None else "uncertainty_s"] = (
+            time.perf_counter() - t0)
+    sims = {v: sims[v] for v in variants}
     for v, s in sims.items():
         k = _nonfinite_sample(np.concatenate([s.q, s.qd, s.tau], axis=-1))
         if k is not None:
@@ -311,9 +346,6 @@ def run_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Pro
     spread = None
     if n_draws is not None:
         t0 = time.perf_counter()
-        q, tau = _chunked(lambda: _draws_init(st, cov_draws, *args),
-                          lambda c, k0, m: _draws_chunk(st, cov_draws, *args, c, k0, m),
-                          n, "uncertainty", progress)
         failed = ~np.all(np.isfinite(q).reshape(n_draws, -1)
                          & np.isfinite(tau).reshape(n_draws, -1), axis=-1)
         # one draw at a time: the compiled metrics of the variants serve (no batched compile)
@@ -323,7 +355,7 @@ def run_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Pro
         m = jax.tree.map(lambda *xs: np.stack([np.asarray(x) for x in xs]), *per)
         spread = UncertaintySpread(metrics=m, failed=failed,
                                    summary=_summary(m.rms_norm_deg[~failed, PLATFORM]))
-        timing["uncertainty_s"] = time.perf_counter() - t0
+        timing["uncertainty_s"] += time.perf_counter() - t0
     config = {
         "profile": profile.name, "period_s": float(profile.period), "n_cycles": int(n_cycles),
         "warmup_s": float(t_start), "window_s": [t_start, t_end], "seed": int(seed),

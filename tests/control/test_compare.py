@@ -3,8 +3,9 @@
 One module-scoped comparison on the default true rig (ISO 14242-1, 1 cycle after the 0.2 s
 warm-up, default sensors): three variants, and two parameter draws of variant (b), the first
 equal to the point estimate. The "identified" parameters are the true ones with the screw
-Stribeck term zeroed (the fitted model's structure). Two programs are compiled (variants and
-draws, ~25 s together on 2 cores); every other test reuses them or runs no simulation.
+Stribeck term zeroed (the fitted model's structure). Two programs are compiled (the bank of
+the plain PD, and the lanes of the augmented PD: the two augmented variants, then the
+draws; ~20 s together on 2 cores); every other test reuses them or runs no simulation.
 """
 
 import csv
@@ -109,8 +110,9 @@ def test_draw_of_the_point_estimate_reproduces_variant_b(result):
     u = res.uncertainty
     assert not u.failed.any()
     b = res.metrics["augmented-friction"]
-    # draw 0 is the point estimate: the same closed loop, batched in another program. Only
-    # rounding differs (~1e-13 N m); it could flip an encoder count at a rounding boundary
+    # draw 0 is the point estimate: the same closed loop, another lane of the same program
+    # (the augmented variants run as lanes beside the draws). Lanes split over devices may
+    # round differently (~1e-13 N m); that could flip an encoder count at a rounding boundary
     # (one sample, K_p 4.8e-5 rad = 1e-4 N m), far below 1e-6 of the RMS
     np.testing.assert_allclose(u.metrics.rms_deg[0], b.rms_deg, rtol=1e-6)
     np.testing.assert_allclose(u.metrics.tau_rms[0], b.tau_rms, rtol=1e-6)
@@ -125,13 +127,18 @@ def test_draw_of_the_point_estimate_reproduces_variant_b(result):
 
 @pytest.mark.slow
 def test_second_comparison_compiles_nothing(setup, result):
+    """Other parameters and other draws (the same count): both programs are reused."""
     identified, plant, profile, design = setup
-    n_compiled = CMP._variants_chunk._cache_size()
+    n_compiled = CMP._variants_chunk._cache_size(), CMP._lanes_chunk._cache_size()
     other = identified.replace(screw_viscous=2 * identified.screw_viscous)
+    draws = jax.tree.map(lambda a, b: jnp.stack([a, b]), other, identified)
     res2 = X.run_comparison(other, plant, profile, n_cycles=1, design=design,
-                            variants=VARIANTS)
-    assert CMP._variants_chunk._cache_size() == n_compiled
-    assert res2.uncertainty is None
+                            variants=VARIANTS, cov_draws=draws)
+    assert (CMP._variants_chunk._cache_size(), CMP._lanes_chunk._cache_size()) == n_compiled
+    # the draws are lanes of the augmented variants' program: the second draw of this run is
+    # the first comparison's variant (b), so the two agree to rounding (as in the test above)
+    np.testing.assert_allclose(res2.uncertainty.metrics.rms_deg[1],
+                               result[0].metrics["augmented-friction"].rms_deg, rtol=1e-6)
     # the plain PD does not use the model's friction: the same run to rounding
     np.testing.assert_allclose(res2.metrics["plain-pd"].rms_deg,
                                result[0].metrics["plain-pd"].rms_deg, rtol=1e-9)
