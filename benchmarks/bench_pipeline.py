@@ -15,7 +15,12 @@ loaded), and the rest (host work and the computation itself). The two pipelines'
 warm pipeline <= 12 s, cold <= 30 s, cold identify <= 15 s, cold compare <= 20 s with a line
 within 2 s.
 
-    python benchmarks/bench_pipeline.py [--config FILE.toml] [--skip-commands] [--keep DIR]
+    python benchmarks/bench_pipeline.py [--config FILE.toml] [--skip-commands]
+                                        [--skip-pipeline] [--baseline DIR] [--keep DIR]
+
+``--baseline DIR`` runs the two pipelines on the code of another checkout first (for
+example ``git worktree add /tmp/base COMMIT``), with its own fresh cache, and prints the
+cold and warm ratios; every run's headline must agree.
 """
 
 from __future__ import annotations
@@ -57,8 +62,8 @@ def _run(argv: list[str], env: dict, cwd: Path) -> tuple[float, float, str, int]
     return wall, (first[0] if first else wall), "".join(lines), p.returncode
 
 
-def _env(cache: Path, profile: Path) -> dict:
-    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""),
+def _env(cache: Path, profile: Path, root: Path = ROOT) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""),
            "HIPSIM_COMPILE_CACHE": str(cache), "HIPSIM_COMPILE_PROFILE": str(profile)}
     env.pop("HIPSIM_TEST_SESSION_CACHE", None)
     return env
@@ -102,6 +107,11 @@ def main(argv=None) -> int:
     ap.add_argument("--config", help="pipeline configuration (default: the shipped defaults)")
     ap.add_argument("--skip-commands", action="store_true",
                     help="only the two pipelines (not the cold identify and compare)")
+    ap.add_argument("--baseline", metavar="DIR",
+                    help="also run the two pipelines, first, on the code of this checkout (a "
+                         "git worktree of the reference commit) and print the ratios")
+    ap.add_argument("--skip-pipeline", action="store_true",
+                    help="only the cold identify and compare (not the two pipelines)")
     ap.add_argument("--keep", help="keep the run folders here (default: a temporary folder)")
     args = ap.parse_args(argv)
     work = Path(args.keep) if args.keep else Path(tempfile.mkdtemp(prefix="hipsim-bench-"))
@@ -110,25 +120,36 @@ def main(argv=None) -> int:
           f"load average {', '.join(f'{x:.1f}' for x in os.getloadavg())}); work in {work}")
     fail = False
     try:
-        cache = work / "cache-pipeline"
         extra = ["--config", str(Path(args.config).resolve())] if args.config else []
-        heads = []
-        for label in ("cold", "warm"):
-            prof = work / f"profile-pipeline-{label}.jsonl"
-            out = work / f"run-{label}"
-            wall, _, text, rc = _run(["pipeline", "--out", str(out), "--force", *extra],
-                                     _env(cache, prof), work)
-            if rc != 0:
-                print(text)
-                raise SystemExit(f"pipeline ({label}): exit {rc}")
-            t_end = prof.stat().st_mtime
-            _table(f"hipsim pipeline, {label} cache", _profile(prof, t_end), wall)
-            heads.append(_headline(out))
-            target = 30.0 if label == "cold" else 12.0
-            print(f"target <= {target:g} s: {'met' if wall <= target else 'MISSED'}")
-        same = heads[0] == heads[1]
-        fail |= not same
-        print(f"\nheadlines of the cold and the warm run: {'identical' if same else 'DIFFER'}")
+        heads, walls = {}, {}
+        roots = [("baseline", Path(args.baseline).resolve())] if args.baseline else []
+        roots.append(("this tree", ROOT))
+        for code, root in roots:
+            tag = "-base" if code == "baseline" else ""
+            for label in () if args.skip_pipeline else ("cold", "warm"):
+                prof = work / f"profile-pipeline-{label}{tag}.jsonl"
+                out = work / f"run-{label}{tag}"
+                wall, _, text, rc = _run(["pipeline", "--out", str(out), "--force", *extra],
+                                         _env(work / f"cache-pipeline{tag}", prof, root), work)
+                if rc != 0:
+                    print(text)
+                    raise SystemExit(f"pipeline ({label}, {code}): exit {rc}")
+                t_end = prof.stat().st_mtime
+                _table(f"hipsim pipeline, {label} cache ({code}: {root})",
+                       _profile(prof, t_end), wall)
+                heads[code, label], walls[code, label] = _headline(out), wall
+                if code != "baseline":
+                    target = 30.0 if label == "cold" else 12.0
+                    print(f"target <= {target:g} s: {'met' if wall <= target else 'MISSED'}")
+        if heads:
+            same = len(set(heads.values())) == 1
+            fail |= not same
+            print(f"\nheadlines of every pipeline run: {'identical' if same else 'DIFFER'}")
+        if args.baseline and walls:
+            for label in ("cold", "warm"):
+                b, t = walls["baseline", label], walls["this tree", label]
+                print(f"pipeline {label}: baseline {b:.1f} s, this tree {t:.1f} s, "
+                      f"{b / t:.2f}x faster")
         if not args.skip_commands:
             c_gen, c_id, c_cmp = (work / f"cache-{n}" for n in ("gen", "identify", "compare"))
             log_dir = work / "log5"
@@ -145,7 +166,9 @@ def main(argv=None) -> int:
             _table("hipsim identify (5-cycle log), cold cache", _profile(prof, None), wall)
             print(f"target <= 15 s: {'met' if wall <= 15 else 'MISSED'}")
             prof = work / "profile-compare.jsonl"
-            wall, first, text, rc = _run(["compare", "--out", str(work / "cmp"), "--force"],
+            wall, first, text, rc = _run(["compare", "--params", str(work / "id5" /
+                                                                     "params.json"),
+                                          "--out", str(work / "cmp"), "--force"],
                                          _env(c_cmp, prof), work)
             if rc != 0:
                 raise SystemExit(f"compare: exit {rc}\n{text}")

@@ -108,6 +108,7 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
                 torque_calibration_std=cfg.identify.torque_calibration_std),
             prior_rel_std=cfg.identify.prior_rel_std or None, structure=cfg.identify.model,
             progress=lambda label: _stage_label(label, say))
+        mark("identify: writing the report and figures")
         status = write_identify_run(ident_run, tmp / "identify")
         if status.get("params") is not None:
             raise ValueError(f"identification with {methods[0]!r} gave no usable parameters "

@@ -11,8 +11,11 @@ four one-cycle block logs of a simulated wear test for ``track``. The sweep line
 tour's trial run (``--max-points 2``) on a real local Ray cluster.
 """
 
+import contextlib
+import io
 import json
 import math
+import os
 import re
 import shlex
 from pathlib import Path
@@ -118,6 +121,40 @@ def _write_blocks(folder: Path) -> None:
         write_log(log, folder / f"block{b:03d}.csv")
 
 
+def _check_design(o: Path) -> None:
+    """The design's files (what test_design_slow checked on a small design, at full size)."""
+    dj = json.loads((o / "design.json").read_text())
+    assert dj["schema"] == "hipsim.design/1" and dj["n_feasible"] >= 1
+    assert dj["check_grid"] == 10 * dj["n_grid"]  # checked on a 10x denser grid
+    assert "What no trajectory can identify" in (o / "report.md").read_text()
+    run = np.loadtxt(o / "run.csv", delimiter=",", skiprows=1)
+    np.testing.assert_allclose(run[0, 1:4], run[-1, 1:4], atol=1e-12)  # back to rest pose
+    assert (o / "trajectory.png").is_file()
+
+
+def _check_designed_run(cwd: Path, o: Path) -> None:
+    """The rig ran the design: its reference is the designed trajectory, tracked closely."""
+    import jax.numpy as jnp
+
+    from ident.design.trajectory import FourierTrajectory, evaluate
+    from ident.logs.runlog import read_log
+
+    tr = json.loads((cwd / "exc" / "design.json").read_text())["trajectory"]
+    traj = FourierTrajectory(a0=jnp.asarray(tr["a0_rad"]), a=jnp.asarray(tr["a_rad"]),
+                             b=jnp.asarray(tr["b_rad"]), f0=jnp.asarray(tr["f0_n"]),
+                             fa=jnp.asarray(tr["fa_n"]), fb=jnp.asarray(tr["fb_n"]),
+                             period=tr["period_s"])
+    assert json.loads((o / "config.json").read_text())["period_s"] == tr["period_s"] == 2.0
+    log = read_log(o / "log.csv")
+    q_ref = np.asarray(evaluate(traj, jnp.asarray(log.t))[0])
+    # profile.csv loads back as the designed series (exact least squares on its samples) and
+    # the log keeps the reference to its CSV precision (~1e-12 rad)
+    np.testing.assert_allclose(log.ref_q, q_ref, atol=1e-9)
+    # the collection PD tracks it within a fraction of a degree (20 Hz bandwidth, AHRS noise
+    # 0.05 deg): 1 deg would mean the run did not follow the design
+    assert np.max(np.abs(log.attitude[:, 0] - q_ref)) < np.radians(1.0)
+
+
 def _check(argv: list[str], cwd: Path, out: str) -> None:
     """What each command must have written (beyond exit status 0)."""
     import pyarrow.parquet as pq
@@ -130,11 +167,13 @@ def _check(argv: list[str], cwd: Path, out: str) -> None:
         assert "paper" in json.loads(out)  # only JSON on stdout
     elif cmd == "repro" and "--plot" in argv:
         assert (cwd / argv[argv.index("--plot") + 1] / "repro_torque_parts.png").is_file()
+    elif cmd == "repro":
+        assert "paper" in out
+    elif cmd == "generate" and "exc/profile.csv" in argv:
+        _check_designed_run(cwd, o)
     elif cmd in ("generate", "import-tdms"):
         log = read_log(o / "log.csv")
         assert log.n_samples > 0 and np.all(np.isfinite(log.tau))
-        if cmd == "generate" and "exc/profile.csv" in argv:  # at the designed 2 s period
-            assert json.loads((o / "config.json").read_text())["period_s"] == 2.0
     elif cmd == "identify":
         assert (o / "params.json").is_file()
         assert (o / "report.md").read_text().startswith("# hipsim identify\n\n- **Identified**")
@@ -144,36 +183,67 @@ def _check(argv: list[str], cwd: Path, out: str) -> None:
     elif cmd == "compare":
         folder = o if o is not None else cwd / Path(argv[argv.index("--params") + 1]).parent \
             / "compare"
-        assert (folder / "report.md").is_file() and (folder / "comparison.json").is_file()
-    elif cmd in ("pipeline", "design-excitation", "track"):
-        assert (o / ("profile.csv" if cmd == "design-excitation" else "report.md")).is_file() \
-            or any(o.iterdir())
+        report = (folder / "report.md").read_text()
+        assert report.startswith("# hipsim compare") and (folder / "comparison.json").is_file()
+        if "--drift" in argv:
+            assert "augmented-adaptive" in report
+        if "lugre" in argv:
+            assert "augmented-lugre" in report
+    elif cmd == "pipeline":
+        assert (o / "report.md").read_text().startswith("# hipsim pipeline report")
+    elif cmd == "design-excitation":
+        _check_design(o)
+    elif cmd == "track":
+        assert any(o.iterdir())
     elif cmd == "sweep":
         t = pq.read_table(o / "results.parquet")
         assert t.num_rows == 2 and set(t.column("status").to_pylist()) == {"ok"}
+    else:
+        raise AssertionError(f"no check for the tour command {cmd!r}")
+
+
+RUN = [a for a in TOUR if a != ["--help"]]  # --help: test_every_tour_line_parses runs it
+
+
+@pytest.fixture(scope="module")
+def tour(tmp_path_factory):
+    """Every tour line run in order in one folder: {line index: (exit status, stdout, err)}.
+
+    One process: the commands share their compiled programs, as a user's session would not
+    (each ``hipsim`` call is a process), but what each writes is the same.
+    """
+    pytest.importorskip("ray")
+    from ident.logs.runlog import read_log
+
+    cwd = tmp_path_factory.mktemp("tour")
+    (cwd / "experiments").mkdir()
+    (cwd / "experiments" / "configs").symlink_to(ROOT / "experiments" / "configs")
+    here = os.getcwd()
+    os.chdir(cwd)
+    done = {}
+    try:
+        for i, argv in enumerate(RUN):
+            if argv[0] == "import-tdms":
+                _write_labview_tdms(read_log(cwd / "data20" / "log.csv"), cwd / "rig")
+            if argv[0] == "track":
+                _write_blocks(cwd / "blocks")
+            out, err = io.StringIO(), io.StringIO()
+            with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+                try:
+                    rc = app.main(_small(argv))
+                except SystemExit as e:  # argparse errors
+                    rc = e.code
+            done[i] = (rc, out.getvalue(), err.getvalue())
+    finally:
+        os.chdir(here)
+    return cwd, done
 
 
 @pytest.mark.slow
 @pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")  # ray.init forks its helpers
-def test_the_tour_runs_as_written(tmp_path, monkeypatch, capsys):
-    pytest.importorskip("ray")
-    monkeypatch.chdir(tmp_path)
-    (tmp_path / "experiments").mkdir()
-    (tmp_path / "experiments" / "configs").symlink_to(ROOT / "experiments" / "configs")
-    ran = []
-    for argv in TOUR:
-        if argv == ["--help"]:
-            continue  # test_every_tour_line_parses runs it
-        if argv[0] == "import-tdms":
-            from ident.logs.runlog import read_log
-
-            _write_labview_tdms(read_log(tmp_path / "data20" / "log.csv"), tmp_path / "rig")
-        if argv[0] == "track":
-            _write_blocks(tmp_path / "blocks")
-        small = _small(argv)
-        rc = app.main(small)
-        out, err = capsys.readouterr()
-        assert rc == 0, (small, err[-2000:])
-        _check(small, tmp_path, out)
-        ran.append(argv[0])
-    assert sorted(set(ran)) == sorted({a[0] for a in TOUR} - {"--help"})
+@pytest.mark.parametrize("i", range(len(RUN)), ids=[" ".join(a) for a in RUN])
+def test_the_tour_line_runs_as_written(tour, i):
+    cwd, done = tour
+    rc, out, err = done[i]
+    assert rc == 0, (RUN[i], err[-3000:])
+    _check(_small(RUN[i]), cwd, out)
