@@ -95,8 +95,12 @@ def _md_table(stats, by, metric, params, fmt) -> list[str]:
 
 
 def write_report(spec: SweepSpec, table, out: Path, *, wall_s: float, run_s: float,
-                 executor: str) -> Path:
-    """Write ``summary.md`` and ``plots/vs_<axis>.png`` into ``out``; returns summary.md."""
+                 executor: str, n_points: int | None = None) -> Path:
+    """Write ``summary.md`` and ``plots/vs_<axis>.png`` into ``out``; returns summary.md.
+
+    ``n_points``: the spec's number of points; when the table holds fewer (a ``--max-points``
+    slice, or an interrupted sweep), the summary says it is partial.
+    """
     cols = _cols(table)
     n = table.num_rows
     status = cols.get("status", [])
@@ -111,6 +115,9 @@ def write_report(spec: SweepSpec, table, out: Path, *, wall_s: float, run_s: flo
     lines += [f"- spec hash `{spec.hash}`; stages {' -> '.join(spec.stages)}; source "
               f"{spec.generate['source']!r}",
               f"- {n} points, {n_ok} ok, {n - n_ok} with errors; executor {executor}",
+              *([f"- **partial**: {n} of the spec's {n_points} points; every statistic below "
+                 f"is over these {n} only (run the same command again to run the other "
+                 f"{n_points - n})"] if n_points is not None and n < n_points else []),
               f"- wall time of this run {wall_s:.1f} s (tasks {run_s:.1f} s)"
               + (f"; per point: median {np.median(t_point):.3g} s, total "
                  f"{np.sum(t_point):.1f} s of compute" if t_point else ""),

@@ -150,7 +150,8 @@ def run_sweep(spec: SweepSpec | str | Path, out, *, executor: str = "local",
         if report:
             from experiments.sweep.report import write_report
 
-            write_report(spec, table, Path(out), wall_s=wall, run_s=run_s, executor=executor)
+            write_report(spec, table, Path(out), wall_s=wall, run_s=run_s, executor=executor,
+                         n_points=len(points))
     finally:
         store.close()
     left = f", {n_left} left (run again to resume)" if n_left else ""

@@ -198,6 +198,7 @@ def _check(argv: list[str], cwd: Path, out: str) -> None:
     elif cmd == "sweep":
         t = pq.read_table(o / "results.parquet")
         assert t.num_rows == 2 and set(t.column("status").to_pylist()) == {"ok"}
+        assert "**partial**: 2 of the spec's 20 points" in (o / "summary.md").read_text()
     else:
         raise AssertionError(f"no check for the tour command {cmd!r}")
 

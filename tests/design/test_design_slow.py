@@ -41,7 +41,9 @@ def test_exact_gradient_matches_finite_differences(setup):
     vg = jax.jit(jax.value_and_grad(
         lambda zz: objective(zz, lam, jnp.asarray(30.0), per, prob, lim, cfg, 1)[0]))
     f0, g = vg(z)
-    (_, (_, gcon)) = objective(z, lam, 30.0, per, prob, lim, cfg, 1)
+    # jitted: op by op the objective takes 12 s to dispatch, compiled 3.5 s
+    (_, (_, gcon)) = jax.jit(lambda zz: objective(zz, lam, jnp.asarray(30.0), per, prob, lim,
+                                                  cfg, 1))(z)
     # the augmented-Lagrangian term max(0, lam + mu g) is in play at some samples, not others
     active = np.asarray(lam + 30.0 * gcon > 0)
     assert np.isfinite(float(f0)) and active.any() and not active.all()

@@ -82,11 +82,15 @@ def test_max_points_runs_a_slice_and_the_next_run_resumes(tmp_path):
     assert calls == [0, 1] and first.n_run == 5 and first.n_left == 5
     assert "5 of the 10 pending to run now (--max-points 4" in lines[0]
     assert "5 left (run again to resume)" in lines[-1]
+    part = run_sweep(spec, tmp_path / "o", task_fn=fake_task(calls), max_points=1,
+                     **{**QUIET, "report": True})
+    assert "**partial**: 8 of the spec's 10 points" in (tmp_path / "o" / "summary.md").read_text()
     calls.clear()
-    second = run_sweep(spec, tmp_path / "o", task_fn=fake_task(calls), max_points=1, **QUIET)
-    assert calls == [2] and second.n_skipped == 5 and second.n_left == 2
-    rest = run_sweep(spec, tmp_path / "o", task_fn=fake_task(calls), max_points=100, **QUIET)
-    assert calls == [2, 3] and rest.n_left == 0 and _rows(rest.table) == _rows(full.table)
+    assert part.n_left == 2
+    rest = run_sweep(spec, tmp_path / "o", task_fn=fake_task(calls), max_points=100,
+                     **{**QUIET, "report": True})
+    assert calls == [3] and rest.n_left == 0 and _rows(rest.table) == _rows(full.table)
+    assert "partial" not in (tmp_path / "o" / "summary.md").read_text()
 
 
 @pytest.mark.parametrize("bad", [0, -1, 1.5, True])
