@@ -198,6 +198,7 @@ def write_plots(table: dict, folder, params: Params | None = None) -> list[Path]
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -210,11 +211,12 @@ def write_plots(table: dict, folder, params: Params | None = None) -> list[Path]
         ax.plot(cyc, v, ".", ms=3, label="per cycle")
         kv, ks = table[f"kf_{n}"], table[f"kf_{n}_std"]
         ax.plot(cyc, kv, "-", lw=1.2, label="Kalman filter")
-        ax.fill_between(cyc, kv - 2 * ks, kv + 2 * ks, alpha=0.25)
+        ax.fill_between(cyc, kv - 2 * ks, kv + 2 * ks, alpha=0.25, label="Kalman filter, 2 sigma")
         ax.set_ylabel(f"{n} [{unit}]")
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     axes[1].set_xlabel("cycle")
+    axes[1].xaxis.set_major_locator(MaxNLocator(integer=True))
     axes[0].set_title("hip specimen friction per cycle")
     paths.append(_save(fig, folder / "specimen_friction.png"))
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
@@ -224,6 +226,7 @@ def write_plots(table: dict, folder, params: Params | None = None) -> list[Path]
     axes[0].set_ylabel("screw Coulomb [N m]")
     axes[1].set_ylabel("screw viscous [N m s/rad]")
     axes[1].set_xlabel("cycle")
+    axes[1].xaxis.set_major_locator(MaxNLocator(integer=True))
     axes[0].legend(fontsize=8)
     for ax in axes:
         ax.grid(alpha=0.3)
