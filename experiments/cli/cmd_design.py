@@ -207,6 +207,7 @@ def plot_design(res, params, true_params, path: Path) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
+    import jax
     import jax.numpy as jnp
     import matplotlib.pyplot as plt
     import numpy as np
@@ -218,9 +219,10 @@ def plot_design(res, params, true_params, path: Path) -> None:
 
     lim = res.limits
     t, q, qd, qdd, f = run_table(res.trajectory, 2, rate_hz=200.0)
-    k = kinematics(params, jnp.asarray(q), jnp.asarray(qd), jnp.asarray(qdd))
-    tau = np.asarray(torque(true_params, jnp.asarray(q), jnp.asarray(qd), jnp.asarray(qdd),
-                            jnp.asarray(f)))
+    # compiled (op by op these two dispatch hundreds of small programs: 10 s cold)
+    k = jax.jit(kinematics)(params, jnp.asarray(q), jnp.asarray(qd), jnp.asarray(qdd))
+    tau = np.asarray(jax.jit(torque)(true_params, jnp.asarray(q), jnp.asarray(qd),
+                                     jnp.asarray(qdd), jnp.asarray(f)))
     fig, ax = plt.subplots(5, 1, figsize=(9, 12), sharex=True)
     rng = np.degrees(lim.angle_ranges)
     for i, nm in enumerate(("FE", "AA", "IER")):

@@ -228,7 +228,7 @@ def check_limits_satisfiable(params: Params, true_params: Params, limits: RigLim
         for sgn in (-1.0, 1.0):
             qd = np.zeros_like(good)
             qd[:, ax] = sgn * 1e-3
-            k = kinematics(params, jnp.asarray(good), jnp.asarray(qd), jnp.zeros_like(qd))
+            k = _kin_jit(params, jnp.asarray(good), jnp.asarray(qd), jnp.zeros_like(qd))
             sp = np.abs(np.asarray(k.Ld)).min(axis=1) * float(screw_ratio(params))
             scale = (limits.min_screw_speed * 1.5) / np.maximum(sp, 1e-12)
             qd = qd * scale[:, None]
@@ -245,6 +245,7 @@ def check_limits_satisfiable(params: Params, true_params: Params, limits: RigLim
 
 
 _cv_jit = jax.jit(constraint_values, static_argnames=("limits",))
+_kin_jit = jax.jit(kinematics)  # one program for the six directions (op by op: 6 x ~1 s)
 
 
 def objective(z, lam, mu, per, prob: DesignProblem, limits: RigLimits, cfg: DesignConfig,

@@ -178,6 +178,10 @@ def ramp_out(traj: FourierTrajectory, t):
     return _ramp(traj, t, False)
 
 
+_evaluate_jit = jax.jit(evaluate)
+_ramp_jit = jax.jit(_ramp, static_argnames="rising")
+
+
 @partial(jax.jit, static_argnames=("n",))
 def _load_samples(traj, n):
     t = jnp.arange(n) * (traj.period / n)
@@ -209,8 +213,9 @@ def run_table(traj: FourierTrajectory, cycles: int, rate_hz: float = 1000.0):
     T = traj.period
     n = int(round(T * rate_hz))
     tt = np.arange(n) / rate_hz
-    parts = [ramp_in(traj, tt)] + [evaluate(traj, tt)] * int(cycles) + [
-        ramp_out(traj, np.append(tt, T))]
+    # compiled: op by op, the three evaluations dispatch ~100 small programs (4 s cold)
+    parts = [_ramp_jit(traj, tt, True)] + [_evaluate_jit(traj, tt)] * int(cycles) + [
+        _ramp_jit(traj, np.append(tt, T), False)]
     q = np.concatenate([np.asarray(p[0]) for p in parts])
     qd = np.concatenate([np.asarray(p[1]) for p in parts])
     qdd = np.concatenate([np.asarray(p[2]) for p in parts])
