@@ -230,18 +230,19 @@ def plot_design(res, params, true_params, path: Path) -> None:
         ax[0].axhline(rng[i, 0], color=line.get_color(), ls=":", lw=0.8)
         ax[0].axhline(rng[i, 1], color=line.get_color(), ls=":", lw=0.8)
     ax[0].set_ylabel("angle [deg]")
-    ax[0].legend(loc="upper right")
+    leg = {"loc": "center left", "bbox_to_anchor": (1.01, 0.5), "fontsize": 8}  # off the data
+    ax[0].legend(**leg)
     dL = (np.asarray(k.L) - np.asarray(home_sliders(params)))[:, 0, :] * 1e3
     # sliders and motors 1-3 in grey tones, not the gait axes' colours of the top panel
     tones = ("0.0", "0.45", "0.7")
     for i in range(3):
-        ax[1].plot(t, dL[:, i], color=tones[i], label=f"slider {i + 1} (platform m1)")
+        ax[1].plot(t, dL[:, i], color=tones[i], label=f"slider {i + 1}\n(platform m1)")
         ax[2].plot(t, np.asarray(k.Ld)[:, i], color=tones[i], label=f"slider {i + 1}")
         ax[3].plot(t, tau[:, i], color=tones[i], label=f"motor {i + 1}")
     for s in (-1, 1):
         ax[1].axhline(s * lim.stroke * 1e3, color="k", ls=":")
     ax[1].set_ylabel("slider travel [mm]")
-    ax[1].legend(loc="upper right", fontsize=8, ncol=3)
+    ax[1].legend(**leg)
     for s in (-1, 1):
         ax[2].axhline(s * lim.slider_speed, color="k", ls=":")
     ax[2].set_ylabel("slider speed [m/s]")
@@ -251,14 +252,14 @@ def plot_design(res, params, true_params, path: Path) -> None:
         ax[3].axhline(s * lim.torque_peak, color="r", ls=":",
                       label="motor peak" if s > 0 else None)
     ax[3].set_ylabel("motor torque [N m]")
-    ax[3].legend(loc="upper right", fontsize=8, ncol=5)
+    ax[3].legend(**leg)
     ax[4].plot(t, f)
     for v in lim.load_range:
         ax[4].axhline(v, color="k", ls=":")
     ax[4].set_ylabel("load [N]")
     ax[4].set_xlabel("time [s] (ramp in, 2 cycles, ramp out)")
     fig.tight_layout()
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=90, bbox_inches="tight")  # the legends right of the axes included
     plt.close(fig)
 
 
