@@ -187,4 +187,6 @@ def test_cli_bad_input_exits_2_before_any_task(tmp_path, capsys):
     assert "only with --executor ray" in capsys.readouterr().err
     assert main(["sweep", "builtin:nope", "--out", str(tmp_path / "o")]) == 2
     assert "built-in specs are" in capsys.readouterr().err
+    assert main(["sweep", str(good), "--out", str(tmp_path / "o"), "--max-points", "0"]) == 2
+    assert "--max-points: expected an integer >= 1, got 0" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
