@@ -214,10 +214,12 @@ def write_plots(table: dict, folder, params: Params | None = None) -> list[Path]
         ax.fill_between(cyc, kv - 2 * ks, kv + 2 * ks, alpha=0.25, label="Kalman filter, 2 sigma")
         ax.set_ylabel(f"{n} [{unit}]")
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    # the legend in one row above the axes, off the bands
+    axes[0].legend(fontsize=8, ncol=4, loc="lower left", bbox_to_anchor=(0.0, 1.0),
+                   frameon=False)
     axes[1].set_xlabel("cycle")
     axes[1].xaxis.set_major_locator(MaxNLocator(integer=True))
-    axes[0].set_title("hip specimen friction per cycle")
+    fig.suptitle("hip specimen friction per cycle")
     paths.append(_save(fig, folder / "specimen_friction.png"))
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for i in range(3):
