@@ -6,7 +6,8 @@ In one run, on the shipped defaults:
 1. ``hipsim pipeline`` cold: a fresh, empty compile-cache folder (``HIPSIM_COMPILE_CACHE``);
 2. ``hipsim pipeline`` warm: the same folder again, now filled by run 1;
 3. ``hipsim identify`` cold on a 5-cycle log (generated beforehand in its own cache folder);
-4. ``hipsim compare`` cold, with the time to its first line on stdout or stderr.
+4. ``hipsim compare`` cold, with the time to its first line on stdout or stderr (``identify``
+   marks its stages as the pipeline does; ``compare`` is one stage).
 
 For each pipeline stage the table splits the wall time into JAX tracing, lowering to MLIR,
 XLA compiling (programs compiled), loading compiled programs from the cache (programs
@@ -163,7 +164,8 @@ def main(argv=None) -> int:
                                          _env(c_id, prof), work)
             if rc != 0:
                 raise SystemExit(f"identify: exit {rc}\n{text}")
-            _table("hipsim identify (5-cycle log), cold cache", _profile(prof, None), wall)
+            _table("hipsim identify (5-cycle log), cold cache",
+                   _profile(prof, prof.stat().st_mtime), wall)
             print(f"target <= 15 s: {'met' if wall <= 15 else 'MISSED'}")
             prof = work / "profile-compare.jsonl"
             wall, first, text, rc = _run(["compare", "--params", str(work / "id5" /
@@ -172,7 +174,7 @@ def main(argv=None) -> int:
                                          _env(c_cmp, prof), work)
             if rc != 0:
                 raise SystemExit(f"compare: exit {rc}\n{text}")
-            _table("hipsim compare, cold cache", _profile(prof, None), wall)
+            _table("hipsim compare, cold cache", _profile(prof, prof.stat().st_mtime), wall)
             print(f"first line after {first:.2f} s; targets <= 20 s and a line within 2 s: "
                   f"{'met' if wall <= 20 and first <= 2 else 'MISSED'}")
     finally:

@@ -196,7 +196,10 @@ def run(args) -> int:
 
         bar = tqdm(total=n_stages, desc="hipsim identify", unit="stage", file=sys.stderr)
 
+    from ident.core.compile_profile import mark
+
     def progress(label: str) -> None:
+        mark(label)  # a stage of HIPSIM_COMPILE_PROFILE's table (benchmarks/bench_pipeline.py)
         if bar is not None:
             bar.set_postfix_str(label)
             bar.update(1)
@@ -216,6 +219,7 @@ def run(args) -> int:
     finally:
         if bar is not None:
             bar.close()
+    mark("writing the report and figures")
     status = write_identify_run(res, args.out, force=args.force)
     for m in methods:
         print(res.fits[m].summary_table())

@@ -54,13 +54,24 @@ def test_recording_in_process_sees_a_new_program(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_cli_writes_the_profile_at_exit(tmp_path):
+def test_the_cli_writes_the_profile_at_exit_with_identify_stages(tmp_path):
+    """A command writes the profile when it exits; ``hipsim identify`` names each stage in
+    it (bench_pipeline's stage table)."""
+    import os
+
     prof = tmp_path / "prof.jsonl"
-    env = {"HIPSIM_COMPILE_PROFILE": str(prof), "PATH": "/usr/bin:/bin",
-           "HIPSIM_COMPILE_CACHE": "off", "PYTHONPATH": str(ROOT)}
-    r = subprocess.run([sys.executable, "-m", "experiments.cli", "repro", "--json"], cwd=ROOT,
-                       env=env, capture_output=True, text=True)
+    env = {**os.environ, "HIPSIM_COMPILE_PROFILE": str(prof), "PYTHONPATH": str(ROOT)}
+    log = ROOT / "datasets" / "synthetic" / "iso14242-walking-seed0"
+    r = subprocess.run([sys.executable, "-m", "experiments.cli", "identify", str(log),
+                        "--model", "smooth", "--no-validation-profile", "--cutoff-hz", "150",
+                        "--out", str(tmp_path / "id"), "-q"], cwd=tmp_path, env=env,
+                       capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     ev = [json.loads(x) for x in prof.read_text().splitlines()]
     assert any(e["event"] == "compile" for e in ev)
     assert all(e["duration"] >= 0 for e in ev if "duration" in e)
+    marks = [e["name"] for e in ev if e["event"] == "mark"]
+    assert marks[0] == "reading log" and marks[-1] == "writing the report and figures"
+    assert "fit wls" in marks
+    s = cp.summarise(ev, t_end=prof.stat().st_mtime)
+    assert all(s[m]["wall"] >= 0 for m in marks)
