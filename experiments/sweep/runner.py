@@ -108,16 +108,15 @@ def run_sweep(spec: SweepSpec | str | Path, out, *, executor: str = "local",
         todo = [t for t in tasks if any(p.key not in done for p in t.points)]
         n_skip = sum(p.key in done for p in points)
         n_todo = len(points) - n_skip
+        now = f"{n_todo} to run"
         if max_points is not None and n_todo > max_points:
             todo = _first_points(todo, done, max_points)
             n_now = sum(p.key not in done for t in todo for p in t.points)
-            say(f"sweep {spec.name!r}: {len(points)} points in {len(tasks)} tasks, {n_skip} "
-                f"already done, {n_now} of the {n_todo} pending to run now (--max-points "
-                f"{max_points}; run again to resume) ({executor})")
+            now = (f"{n_now} of the {n_todo} pending to run now (--max-points {max_points}; "
+                   "run again to resume)")
             n_todo = n_now
-        else:
-            say(f"sweep {spec.name!r}: {len(points)} points in {len(tasks)} tasks, {n_skip} "
-                f"already done, {n_todo} to run ({executor})")
+        say(f"sweep {spec.name!r}: {len(points)} points in {len(tasks)} tasks, {n_skip} "
+            f"already done, {now} ({executor})")
         written = [0]
         bar = _bar(n_todo) if progress else None
         t_run = time.perf_counter()

@@ -3,13 +3,13 @@ and compile-cache loading, per jitted function, from JAX's own monitoring events
 
 ``HIPSIM_COMPILE_PROFILE=FILE`` makes every ``hipsim`` command record these events and write
 them, at exit, as JSON lines to ``FILE`` (one object per event: ``event`` (trace / lower /
-compile / cache_hit), ``fun`` (the jitted function's name; empty for a cache hit, which the
-following ``compile`` event of the same program names), ``start`` [s since the epoch],
+compile / cache_load), ``fun`` (the jitted function's name; empty for a cache load, whose
+enclosing ``compile`` event names the program), ``start`` [s since the epoch],
 ``duration`` [s]; then one ``{"event": "mark", "name": ..., "start": ...}`` per
 :func:`mark`). ``benchmarks/bench_pipeline.py`` reads them into its stage table.
 
 ``compile`` is XLA's backend compile, or the load of the compiled program when the persistent
-cache holds it (then a ``cache_hit`` event comes just before it, with the load's time).
+cache holds it (then a ``cache_load`` event, with the load's time, falls inside it).
 """
 
 from __future__ import annotations
@@ -71,12 +71,10 @@ def events() -> list[dict]:
 def _write() -> None:
     if not _INSTALLED:
         return
-    path = _INSTALLED[0]
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w", encoding="utf-8") as f:
-        for e in _LOG:
-            f.write(json.dumps(e) + "\n")
-    os.replace(tmp, path)
+    from ident.core.atomic import atomic_write_text
+
+    atomic_write_text(_INSTALLED[0], "".join(json.dumps(e) + "\n" for e in _LOG),
+                      overwrite=True)
 
 
 def summarise(evts: list[dict], t_end: float | None = None) -> dict[str, dict[str, float]]:
@@ -88,10 +86,6 @@ def summarise(evts: list[dict], t_end: float | None = None) -> dict[str, dict[st
     mark; events before the first mark are ``"(before)"`` (at the front)."""
     marks = sorted((e["start"], e["name"]) for e in evts if e["event"] == "mark")
     out: dict[str, dict[str, float]] = {}
-    # stages in the order they first start; a repeated one is summed
-    for n in ["(before)"] + [n for _t, n in marks]:
-        out.setdefault(n, {"trace": 0.0, "lower": 0.0, "compile": 0.0, "cache_load": 0.0,
-                           "n_compiled": 0, "n_loaded": 0})
 
     def stage_of(t: float) -> str:
         name = "(before)"
@@ -104,6 +98,9 @@ def summarise(evts: list[dict], t_end: float | None = None) -> dict[str, dict[st
         return out.setdefault(name, {"trace": 0.0, "lower": 0.0, "compile": 0.0,
                                      "cache_load": 0.0, "n_compiled": 0, "n_loaded": 0})
 
+    # stages in the order they first start; a repeated one is summed
+    for n in ["(before)"] + [n for _t, n in marks]:
+        row(n)
     timed = sorted((e for e in evts if e["event"] != "mark"), key=lambda e: e["start"])
     loads = [e for e in timed if e["event"] == "cache_load"]
     for e in timed:

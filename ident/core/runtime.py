@@ -94,9 +94,9 @@ def enable_compile_cache(environ=None) -> Path | None:
     import jax
 
     jax.config.update("jax_compilation_cache_dir", str(d))
-    # every program, however small: a warm pipeline otherwise recompiles ~120 programs under
-    # JAX's default 1 s threshold (5.5 s of its 42 s, benchmarks/bench_pipeline.py), while
-    # loading one takes milliseconds
+    # every program, however small: with a 0.5 s threshold a warm pipeline recompiled 125
+    # programs (5.5 s of its 42 s, benchmarks/bench_pipeline.py); loading one takes
+    # milliseconds
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     return d
 
