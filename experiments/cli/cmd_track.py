@@ -2,16 +2,20 @@
 
     hipsim track LOG_OR_FOLDER... --out DIR [--params PARAMS.json] [--force]
                  [--walk-rel X] [--walk-rel-cf X] [--alarm-chi2 X] [--track-c0]
-                 [--no-plots] [--no-progress]
+                 [--torque-gain auto|none|G1,G2,G3|FILE.json] [--no-plots] [--no-progress]
 
 Reads the block logs in order (a folder contributes its logs sorted by name), checks that
 each continues the previous one, and tracks the screw Coulomb and viscous torques and the
 hip specimen's friction (c_F, mu_h) with a random-walk Kalman filter, the inertias held at
 the offline fit ``--params`` (a ``hipsim identify`` params.json; default: the first log's
-sidecar ``true_params``, which only a synthetic log has). Writes ``DIR/cycles.csv``,
-``DIR/cycles.parquet``, ``DIR/plots/*.png``, ``DIR/track.json`` (settings and assumptions)
-and ``DIR/state.json``; running the same command again resumes where it stopped (new
-blocks may be added at the end); ``--force`` starts over. See docs/tracking.md and
+sidecar ``true_params``, which only a synthetic log has). The torques are divided by the
+torque measurement's gain per motor (``--torque-gain``; by default the collection PD's replay
+of the first block, when its sidecar records the PD: the absolute torque scale is what torque
+data cannot see, and a 1 % gain error is a 1 % bias of every tracked value). Writes
+``DIR/cycles.csv``, ``DIR/cycles.parquet``, ``DIR/plots/*.png``, ``DIR/track.json``
+(settings, assumptions, the torque gains' source) and ``DIR/state.json``; running the same
+command again resumes where it stopped (new blocks may be added at the end); ``--force``
+starts over. See docs/tracking.md and
 :func:`ident.track.stream.track_logs`.
 """
 
@@ -44,6 +48,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "(default %(default)s)")
     p.add_argument("--track-c0", action="store_true",
                    help="track c_0 too instead of holding the thrust bearing at the fit")
+    p.add_argument("--torque-gain", default="auto", metavar="auto|none|G1,G2,G3|FILE.json",
+                   help="the torque measurement's gain per motor, which the logged torques "
+                        "are divided by: 'auto' (default) replays the collection PD recorded "
+                        "in the first block's sidecar (extra.collector) against its torques, "
+                        "or uses 1 when none is recorded; 'none' uses 1; three numbers; or a "
+                        "JSON file with a 'torque_gain' list (hipsim identify's "
+                        "reversal.json)")
     p.add_argument("--no-plots", action="store_true", help="do not write plots/*.png")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -69,6 +80,50 @@ def _params(args, files):
     return params_from_json_dict(tp), f"{side} true_params"
 
 
+def _torque_gain(spec: str, first: Path, params):
+    """(gains (3,) or None, how) from ``--torque-gain``; ValueError naming the option."""
+    import json
+
+    import numpy as np
+
+    from ident.track.data import check_torque_gain
+
+    if spec == "none":
+        return None, "none (torques as logged)"
+    if spec == "auto":
+        from ident.logs.runlog import read_log
+
+        log = read_log(first)
+        if not isinstance((log.meta.get("extra") or {}).get("collector"), dict):
+            return None, (f"1 ({first}'s sidecar records no collection PD to replay; pass "
+                          "--torque-gain for a calibrated rig)")
+        from ctrl.sysid.output_error import collector_info, replay_log
+
+        sig = replay_log(log, params, collector_info(log.meta, str(first)), source=str(first))
+        g = np.asarray(sig.replay_gain)
+        return g, f"{np.round(g, 5).tolist()} from the collection PD's replay of {first}"
+    path = Path(spec)
+    if path.suffix == ".json" or path.exists():
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as err:
+            raise ValueError(f"--torque-gain {spec}: cannot read it as JSON ({err})") from None
+        if not isinstance(doc, dict) or "torque_gain" not in doc:
+            raise ValueError(f"--torque-gain {spec}: expected a JSON object with a "
+                             "'torque_gain' list of 3 numbers (hipsim identify's reversal.json)")
+        g = check_torque_gain(doc["torque_gain"], f"{path}: torque_gain")
+        return g, f"{np.round(g, 5).tolist()} from {path}"
+    try:
+        vals = [float(v) for v in spec.split(",")]
+    except ValueError:
+        vals = None
+    if vals is None or len(vals) != 3:
+        raise ValueError(f"--torque-gain: expected auto, none, three comma-separated numbers "
+                         f"or a JSON file, got {spec!r}")
+    g = check_torque_gain(vals, "--torque-gain")
+    return g, f"{g.tolist()} (given)"
+
+
 def run(args) -> int:
     import math
 
@@ -83,6 +138,7 @@ def run(args) -> int:
         raise ValueError(f"--alarm-chi2: expected a positive number, got {args.alarm_chi2}")
     files = expand_inputs(args.logs)
     params, source = _params(args, files)
+    gain, gain_how = _torque_gain(args.torque_gain, files[0], params)
     from ident.logs.runlog import read_log
 
     log0 = read_log(files[0])
@@ -110,11 +166,14 @@ def run(args) -> int:
 
     try:
         s = track_logs(files, args.out, params, config=config, force=args.force,
-                       progress=progress, warn=warn, plots=not args.no_plots)
+                       progress=progress, warn=warn, plots=not args.no_plots,
+                       torque_gain=gain, torque_gain_source=gain_how)
     finally:
         if bar is not None:
             bar.close()
     print(f"hipsim track: {s['blocks_done']} block(s) {'resumed' if s['resumed'] else 'done'}"
           f", {len(s['blocks_skipped'])} skipped, {s['rows']} cycle rows in "
-          f"{Path(args.out) / 'cycles.csv'} (offline fit: {source})")
+          f"{Path(args.out) / 'cycles.csv'}"
+          + (" (the last, cycle still open, provisional)" if s["open_rows"] else "")
+          + f"; offline fit: {source}; torque gains: {gain_how}")
     return 0

@@ -1,6 +1,6 @@
 """Friction tracking on the drifting rig: the must-reach numbers of docs/tracking.md.
 
-    python -m experiments.studies.tracking --out DIR [--step-cycles 12]
+    python -m experiments.studies.tracking --out DIR [--step-cycles 12] [--step-seeds 7]
         [--wander-cycles 1000] [--warmup-cycles 600] [--only step|wander|warmup] [--force]
 
 Four experiments, each on the simulated true rig (``ctrl.rig.true_rig``, default sensors,
@@ -8,8 +8,10 @@ seed 0; the offline fit = the rig's true static parameters, so that only what th
 does is measured):
 
 1. **step**: mu_h steps by +30 % in the middle of the run; the Kalman estimate of mu_h
-   (``ident.track``) after 1, 2, 3 cycles: its error against the truth, its 2-sigma band,
-   and the Cramer-Rao bound of the samples since the step (at the sensor's torque noise);
+   (``ident.track``; the torques divided by the collection PD's replayed gains, as ``hipsim
+   track`` does, and also as logged and with ideal torque sensors) after 1, 2, 3 cycles:
+   its error against the truth, its 2-sigma band, and the Cramer-Rao bound of the samples
+   since the step (at the sensor's torque noise);
 2. **wander**: no drift, in blocks of 50 cycles through ``hipsim track`` (wall time, peak
    RSS); the range of the filter's mu_h and c_F from cycle 100 on;
 3. **per cycle**: the per-cycle mu_h and c_F std against the one-cycle Cramer-Rao bound,
@@ -35,8 +37,9 @@ from pathlib import Path
 import jax
 import numpy as np
 
-__all__ = ["simulate_blocks", "write_blocks", "step_experiment", "wander_experiment",
-           "warmup_experiment", "main"]
+__all__ = ["simulate_blocks", "write_blocks", "replayed_torque_gain", "step_experiment",
+           "step_seeds_experiment",
+           "wander_experiment", "warmup_experiment", "main"]
 
 
 def simulate_blocks(plant_cfg, sensor_cfg, profile, n_blocks: int, cycles_per_block: int,
@@ -180,21 +183,34 @@ def _crb_since(params, log, k_from, k_to, sensor_std):
     return math.sqrt(np.linalg.inv(A)[0, 0]) / float(params.hip_radius)
 
 
+def replayed_torque_gain(log, params) -> np.ndarray:
+    """(3,) [1] the torque gains of a log by its collection PD's replay, as ``hipsim track
+    --torque-gain auto`` takes them (``ctrl.sysid.output_error.replay_log``)."""
+    from ctrl.sysid.output_error import collector_info, replay_log
+
+    return np.asarray(replay_log(log, params, collector_info(log.meta)).replay_gain)
+
+
 def step_experiment(cycles: int = 12, step_time: float = 6.45, size: float = 0.3,
-                    seed: int = 0, sensors=None) -> dict:
+                    seed: int = 0, sensors=None, gains: str = "replay") -> dict:
     """mu_h steps by ``size`` at ``step_time`` [s] (mid-cycle): the filter after 1, 2, 3
-    cycles, against the truth and the bound of the samples since the step."""
+    cycles, against the truth and the bound of the samples since the step. ``gains``:
+    ``"replay"`` divides the torques by the collection PD's replayed gains (what ``hipsim
+    track`` does by default), ``"none"`` takes them as logged."""
     import ident
     from ctrl.rig.drift import DriftConfig
     from ident.track.tracker import Tracker, TrackerConfig
 
+    if gains not in ("replay", "none"):
+        raise ValueError(f"gains: expected 'replay' or 'none', got {gains!r}")
     plant, params, sensors = _rig(DriftConfig(mu_step=size, mu_step_time=step_time), sensors)
     t0 = time.perf_counter()
     (log,) = simulate_blocks(plant, sensors, ident.iso14242_walking(), 1, cycles, seed)
     from ident.track.data import track_data_from_log
 
+    g = replayed_torque_gain(log, params) if gains == "replay" else None
     trk = Tracker(params, TrackerConfig())
-    rows = trk.process(track_data_from_log(log, params))
+    rows = trk.process(track_data_from_log(log, params, torque_gain=g))
     mu0 = float(params.hip_mu)
     k_step = int(round(step_time * 1000))
     c_step = k_step // 1000
@@ -215,7 +231,25 @@ def step_experiment(cycles: int = 12, step_time: float = 6.45, size: float = 0.3
                       "crb_since_step": crb, "band_over_crb": r["kf_mu_h_std"] / crb})
     alarms = [r["cycle"] for r in rows if r["alarm"]]
     return {"cycles": cycles, "step_time_s": step_time, "size": size, "alarm_cycles": alarms,
+            "torque_gain": None if g is None else g.tolist(),
             "pre_step_ratio": float(bias), "after": after, "seconds": time.perf_counter() - t0}
+
+
+def step_seeds_experiment(seeds: int = 7, cycles: int = 12) -> dict:
+    """:func:`step_experiment` (replayed gains) over run seeds 0 .. seeds - 1: how often the
+    error after 1, 2, 3 cycles is inside the stated 2-sigma band, the largest |error| / band
+    and the mean error (a bias common to the seeds shows there)."""
+    per = [step_experiment(cycles, seed=s) for s in range(int(seeds))]
+    after = [a for r in per for a in r["after"]]
+    rel = [a["error"] / a["truth"] for a in after]
+    return {"seeds": int(seeds), "cycles": int(cycles),
+            "inside": int(sum(a["inside"] for a in after)), "checks": len(after),
+            "max_abs_error_over_band": max(abs(a["error"]) / a["band_2sigma"] for a in after),
+            "mean_rel_error": float(np.mean(rel)), "rel_error_std": float(np.std(rel)),
+            "alarm_in_step_cycle": sum(r["alarm_cycles"][:1] == [int(r["step_time_s"])]
+                                       for r in per),
+            "band_over_crb": [min(a["band_over_crb"] for a in after),
+                              max(a["band_over_crb"] for a in after)]}
 
 
 def wander_experiment(out: Path, cycles: int = 1000, cycles_per_block: int = 50,
@@ -288,6 +322,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m experiments.studies.tracking")
     ap.add_argument("--out", type=Path, required=True)
     ap.add_argument("--step-cycles", type=int, default=12)
+    ap.add_argument("--step-seeds", type=int, default=7)
     ap.add_argument("--wander-cycles", type=int, default=1000)
     ap.add_argument("--warmup-cycles", type=int, default=600)
     ap.add_argument("--only", choices=("step", "wander", "warmup"), action="append")
@@ -304,10 +339,15 @@ def main(argv=None) -> int:
 
         results["step"] = step_experiment(args.step_cycles)
         print(json.dumps(results["step"], indent=1), flush=True)
-        # the same without the torque sensors' 1 % gain errors (the pre-step bias)
+        # the torques as logged: the torque sensors' 1 % gain errors bias every estimate
+        results["step_gains_as_logged"] = step_experiment(args.step_cycles, gains="none")
+        print(json.dumps(results["step_gains_as_logged"], indent=1), flush=True)
+        # without the torque sensors' 1 % gain errors (the pre-step bias)
         results["step_no_gain_error"] = step_experiment(
             args.step_cycles, sensors=SensorConfig.default().replace(torque_gain_error=0.0))
         print(json.dumps(results["step_no_gain_error"], indent=1), flush=True)
+        results["step_seeds"] = step_seeds_experiment(args.step_seeds, args.step_cycles)
+        print(json.dumps(results["step_seeds"], indent=1), flush=True)
     if "wander" in only:
         results["wander"] = wander_experiment(args.out, args.wander_cycles)
         print(json.dumps(results["wander"], indent=1), flush=True)

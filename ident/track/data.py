@@ -43,7 +43,7 @@ from ident.workflow.signal import ident_data_from_log
 __all__ = ["TRACKED", "TRACKED_NAMES", "TRACKED_UNITS", "DEFAULT_MIN_SCREW_SPEED",
            "DEFAULT_TRACK_CUTOFF_HZ", "TrackData",
            "tracked_spec", "tracked_values", "tracked_scales", "track_data",
-           "track_data_from_log", "specimen_mu"]
+           "track_data_from_log", "specimen_mu", "check_torque_gain"]
 
 TRACKED = (("hip_mu", ()), ("thrust_mu", ()),
            ("screw_coulomb", (0,)), ("screw_coulomb", (1,)), ("screw_coulomb", (2,)),
@@ -127,7 +127,8 @@ def track_data(params: Params, q, qd, qdd, load, tau, k, *,
 
 def track_data_from_log(log, params: Params, *, k0: int = 0, trim_s: float | None = None,
                         min_screw_speed: float = DEFAULT_MIN_SCREW_SPEED,
-                        cutoff_hz: float = DEFAULT_TRACK_CUTOFF_HZ) -> TrackData:
+                        cutoff_hz: float = DEFAULT_TRACK_CUTOFF_HZ,
+                        torque_gain=None) -> TrackData:
     """:class:`TrackData` of a run log (:class:`ident.logs.runlog.RunLog`).
 
     Args:
@@ -138,6 +139,13 @@ def track_data_from_log(log, params: Params, *, k0: int = 0, trim_s: float | Non
             :func:`ident.workflow.signal.ident_data_from_log`, 4 / cutoff_hz.
         min_screw_speed: [rad/s] the excitation gate.
         cutoff_hz: [Hz] the derivative smoother's bandwidth (:data:`DEFAULT_TRACK_CUTOFF_HZ`).
+        torque_gain: (3,) [1] the torque measurement's gain per motor (measured torque =
+            gain x applied torque), the logged torques are divided by it; None: 1. The
+            absolute scale of the torques is not observable from torque data, so it comes
+            from outside the tracker: the collection PD's replay of a log
+            (``ctrl.sysid.output_error.replay_log``, ``replay_gain``; what ``hipsim track
+            --torque-gain auto`` uses) or a calibration. Dividing after the smoothing and
+            time alignment is the same as before them (both are linear in the torque).
 
     Returns:
         :class:`TrackData` of the kept samples, ``k`` = k0 + their row in the log.
@@ -150,8 +158,21 @@ def track_data_from_log(log, params: Params, *, k0: int = 0, trim_s: float | Non
     trim = 4.0 / cutoff_hz if trim_s is None else float(trim_s)
     n0 = int(math.ceil(trim * fs - 1e-9))
     k = int(k0) + n0 + np.arange(data.q.shape[0])
-    return track_data(params, data.q, data.qd, data.qdd, data.load, data.tau, k,
+    tau = np.asarray(data.tau) if torque_gain is None else \
+        np.asarray(data.tau) / check_torque_gain(torque_gain)
+    return track_data(params, data.q, data.qd, data.qdd, data.load, tau, k,
                       min_screw_speed=min_screw_speed)
+
+
+def check_torque_gain(torque_gain, source: str = "torque_gain") -> np.ndarray:
+    """The (3,) torque gains as floats, or ValueError naming ``source`` unless each is
+    finite and within [0.5, 2] (a torque measurement more than a factor 2 off is a wrong
+    unit or channel, not a gain error)."""
+    g = np.asarray(torque_gain, dtype=np.float64)
+    if g.shape != (3,) or not np.all(np.isfinite(g)) or np.any((g < 0.5) | (g > 2.0)):
+        raise ValueError(f"{source}: expected three finite torque gains in [0.5, 2] (one per "
+                         f"motor), got {np.asarray(torque_gain).tolist()}")
+    return g
 
 
 def specimen_mu(c_F, c_0, cov, params: Params):

@@ -15,7 +15,11 @@ Output folder (``out``):
   hash, and the committed size of ``cycles.csv``), rewritten atomically after each block;
 - ``cycles.csv``: one row per completed cycle, appended after each block (flushed and
   synced before the state that commits it); on resume the file is cut back to the size the
-  state committed, so an interrupted run never duplicates a row;
+  state committed, so an interrupted run never duplicates a row. When every input is done,
+  the cycle still open at the end of the last block (its final samples are the smoother's
+  end transient, or the test stopped inside it) follows as one *provisional* row with
+  ``complete`` 0 and its ``n_rows``: it is not committed, so a run resumed with more blocks
+  cuts it off and writes the cycle's final row once the cycle is complete;
 - ``cycles.parquet`` (the same table) and ``plots/*.png``, written at the end.
 
 Bad input: a block that does not continue the previous one (another sample rate, profile or
@@ -41,7 +45,12 @@ import numpy as np
 from ident.core.atomic import atomic_write_bytes, atomic_write_text
 from ident.logs.runlog import RunLog, read_log
 from ident.model.params import Params
-from ident.track.data import DEFAULT_MIN_SCREW_SPEED, DEFAULT_TRACK_CUTOFF_HZ, track_data_from_log
+from ident.track.data import (
+    DEFAULT_MIN_SCREW_SPEED,
+    DEFAULT_TRACK_CUTOFF_HZ,
+    check_torque_gain,
+    track_data_from_log,
+)
 from ident.track.tracker import ROW_COLUMNS, Tracker, TrackerConfig
 
 __all__ = ["SCHEMA", "BlockError", "TrackSummary", "track_logs", "expand_inputs",
@@ -57,7 +66,9 @@ class BlockError(ValueError):
 
 class TrackSummary(dict):
     """What :func:`track_logs` did: ``blocks_done``, ``blocks_skipped`` (list of
-    (path, reason)), ``rows`` (total in the table), ``resumed`` (bool), ``out`` (Path)."""
+    (path, reason)), ``rows`` (total in the table, the provisional one included),
+    ``open_rows`` (0 or 1: the provisional row of the cycle still open at the end),
+    ``resumed`` (bool), ``finished`` (bool: every input done), ``out`` (Path)."""
 
 
 def expand_inputs(paths) -> list[Path]:
@@ -258,7 +269,8 @@ def track_logs(paths, out, params: Params, *, config: TrackerConfig | None = Non
                min_screw_speed: float = DEFAULT_MIN_SCREW_SPEED,
                progress: Callable[[int, int, str], None] | None = None,
                warn: Callable[[str], None] | None = None, plots: bool = True,
-               stop_after: int | None = None) -> TrackSummary:
+               stop_after: int | None = None, torque_gain=None,
+               torque_gain_source: str | None = None) -> TrackSummary:
     """Track the friction through a sequence of block logs; resume an interrupted run.
 
     Args:
@@ -276,6 +288,10 @@ def track_logs(paths, out, params: Params, *, config: TrackerConfig | None = Non
         plots: write ``plots/*.png`` at the end.
         stop_after: process at most this many new blocks, then stop as if interrupted
             (tests of the resume).
+        torque_gain: (3,) [1] the torque measurement's gain per motor; every block's
+            torques are divided by it (:func:`ident.track.data.track_data_from_log`).
+            None: 1. Part of the run's settings: a resume with other gains is refused.
+        torque_gain_source: where the gains come from, recorded in ``track.json``.
 
     Returns:
         :class:`TrackSummary`.
@@ -291,6 +307,8 @@ def track_logs(paths, out, params: Params, *, config: TrackerConfig | None = Non
     marker_path, state_path, csv_path = out / "track.json", out / "state.json", out / "cycles.csv"
     trim = 4.0 / cutoff_hz
     settings = {"cutoff_hz": float(cutoff_hz), "min_screw_speed": float(min_screw_speed)}
+    if torque_gain is not None:
+        settings["torque_gain"] = check_torque_gain(torque_gain).tolist()
     state = None
     if out.exists():
         if not out.is_dir():
@@ -328,6 +346,7 @@ def track_logs(paths, out, params: Params, *, config: TrackerConfig | None = Non
                  "prev": None, "tail": None, "skipped_since_good": False, "tracker": None}
         atomic_write_text(marker_path, json.dumps({
             "schema": SCHEMA, "tracker": config.to_dict(), "settings": settings,
+            "torque_gain_source": (None if torque_gain is None else torque_gain_source),
             "assumptions": _assumptions(params, config)}, indent=2) + "\n", overwrite=True)
         header = (",".join(ROW_COLUMNS) + "\n").encode("ascii")
         atomic_write_bytes(csv_path, header, overwrite=True)
@@ -360,7 +379,7 @@ def track_logs(paths, out, params: Params, *, config: TrackerConfig | None = Non
         if reason is None:
             _check_continues(state["prev"], log, path, state["skipped_since_good"])
             rows, reason = _process_block(tracker, state, log, path, trim, cutoff_hz,
-                                          min_screw_speed)
+                                          min_screw_speed, settings.get("torque_gain"))
         if reason is not None:
             state["gap_samples"] = int(state.get("gap_samples", 0)) + _samples_of(path, state)
             skipped.append((str(path), reason))
@@ -387,19 +406,27 @@ def track_logs(paths, out, params: Params, *, config: TrackerConfig | None = Non
     if state["tracker"] is None:
         state["tracker"] = tracker.state_dict()
         atomic_write_text(state_path, json.dumps(state) + "\n", overwrite=True)
+    finished = len(done) == len(files)
+    open_rows = tracker.finish() if finished else []
+    if open_rows:  # provisional: after the committed size, cut off by any resume
+        with open(csv_path, "r+b") as f:
+            f.truncate(int(state["csv_bytes"]))
+            f.seek(0, os.SEEK_END)
+            f.write(_csv_rows(open_rows))
+            f.flush()
+            os.fsync(f.fileno())
     table = read_cycles(csv_path)
     n_rows = len(table["cycle"])
-    finished = len(done) == len(files)
     if finished and n_rows:
         _write_parquet(table, out / "cycles.parquet")
         if plots:
             write_plots(table, out / "plots", params)
     return TrackSummary(blocks_done=len(done), blocks_skipped=skipped, rows=n_rows,
-                        resumed=resumed, finished=finished, out=out)
+                        open_rows=len(open_rows), resumed=resumed, finished=finished, out=out)
 
 
 def _process_block(tracker: Tracker, state: dict, log: RunLog, path: Path, trim: float,
-                   cutoff_hz: float, min_screw_speed: float):
+                   cutoff_hz: float, min_screw_speed: float, torque_gain=None):
     """Feed one block (after the overlap); returns (rows, None) or ([], reason)."""
     fs = log.sample_rate
     n_trim = int(math.ceil(trim * fs - 1e-9))
@@ -418,7 +445,8 @@ def _process_block(tracker: Tracker, state: dict, log: RunLog, path: Path, trim:
         joined, k0 = log, k_block
     try:
         data = track_data_from_log(joined, tracker.params, k0=k0, trim_s=trim,
-                                   cutoff_hz=cutoff_hz, min_screw_speed=min_screw_speed)
+                                   cutoff_hz=cutoff_hz, min_screw_speed=min_screw_speed,
+                                   torque_gain=torque_gain)
     except ValueError as err:  # FKError and bad-signal errors are ValueErrors
         return [], f"cannot be processed: {err}"
     rows = []
