@@ -3,19 +3,25 @@
 May import ``ident``, ``ctrl.rig`` and ``ctrl.control``.
 """
 
-from ctrl.compare.comparison import ComparisonResult as ComparisonResult
-from ctrl.compare.comparison import UncertaintySpread as UncertaintySpread
-from ctrl.compare.comparison import run_comparison as run_comparison
-from ctrl.compare.draws import draws_from_covariance as draws_from_covariance
-from ctrl.compare.draws import draws_from_fit as draws_from_fit
-from ctrl.compare.draws import load_identified as load_identified
-from ctrl.compare.draws import parameter_draws as parameter_draws
-from ctrl.compare.metrics import TrackingMetrics as TrackingMetrics
-from ctrl.compare.metrics import metrics_from_sim as metrics_from_sim
-from ctrl.compare.metrics import tracking_metrics as tracking_metrics
-from ctrl.compare.summary import comparison_table as comparison_table
-from ctrl.compare.summary import format_comparison as format_comparison
-from ctrl.compare.summary import headline as headline
-from ctrl.compare.variants import DEFAULT_VARIANTS as DEFAULT_VARIANTS
-from ctrl.compare.variants import TARGETS as TARGETS
-from ctrl.compare.variants import VARIANTS as VARIANTS
+from ident.core.lazy import lazy_facade as _lazy_facade
+
+_EXPORTS = {  # exported name: the module that defines it (imported on first use)
+    "ComparisonResult": "ctrl.compare.comparison",
+    "UncertaintySpread": "ctrl.compare.comparison",
+    "run_comparison": "ctrl.compare.comparison",
+    "draws_from_covariance": "ctrl.compare.draws",
+    "draws_from_fit": "ctrl.compare.draws",
+    "load_identified": "ctrl.compare.draws",
+    "parameter_draws": "ctrl.compare.draws",
+    "TrackingMetrics": "ctrl.compare.metrics",
+    "metrics_from_sim": "ctrl.compare.metrics",
+    "tracking_metrics": "ctrl.compare.metrics",
+    "comparison_table": "ctrl.compare.summary",
+    "format_comparison": "ctrl.compare.summary",
+    "headline": "ctrl.compare.summary",
+    "DEFAULT_VARIANTS": "ctrl.compare.variants",
+    "TARGETS": "ctrl.compare.variants",
+    "VARIANTS": "ctrl.compare.variants",
+}
+__all__ = list(_EXPORTS)
+__getattr__, __dir__ = _lazy_facade("ctrl.compare", globals(), _EXPORTS)

@@ -3,15 +3,21 @@
 May import ``ident`` and ``ctrl.rig`` (its signal types).
 """
 
-from ctrl.control.controllers import augmented_friction as augmented_friction
-from ctrl.control.controllers import augmented_oracle as augmented_oracle
-from ctrl.control.controllers import augmented_pd as augmented_pd
-from ctrl.control.controllers import augmented_rigid as augmented_rigid
-from ctrl.control.controllers import computed_torque_friction as computed_torque_friction
-from ctrl.control.controllers import computed_torque_oracle as computed_torque_oracle
-from ctrl.control.controllers import computed_torque_rigid as computed_torque_rigid
-from ctrl.control.controllers import controller_bank as controller_bank
-from ctrl.control.controllers import plain_pd as plain_pd
-from ctrl.control.controllers import plain_workspace_pd as plain_workspace_pd
-from ctrl.control.gains import GainDesign as GainDesign
-from ctrl.control.gains import design_gains as design_gains
+from ident.core.lazy import lazy_facade as _lazy_facade
+
+_EXPORTS = {  # exported name: the module that defines it (imported on first use)
+    "augmented_friction": "ctrl.control.controllers",
+    "augmented_oracle": "ctrl.control.controllers",
+    "augmented_pd": "ctrl.control.controllers",
+    "augmented_rigid": "ctrl.control.controllers",
+    "computed_torque_friction": "ctrl.control.controllers",
+    "computed_torque_oracle": "ctrl.control.controllers",
+    "computed_torque_rigid": "ctrl.control.controllers",
+    "controller_bank": "ctrl.control.controllers",
+    "plain_pd": "ctrl.control.controllers",
+    "plain_workspace_pd": "ctrl.control.controllers",
+    "GainDesign": "ctrl.control.gains",
+    "design_gains": "ctrl.control.gains",
+}
+__all__ = list(_EXPORTS)
+__getattr__, __dir__ = _lazy_facade("ctrl.control", globals(), _EXPORTS)

@@ -3,16 +3,22 @@
 May import ``ident``.
 """
 
-from ctrl.rig.closed_loop import SimResult as SimResult
-from ctrl.rig.closed_loop import simulate as simulate
-from ctrl.rig.closed_loop import simulate_batch as simulate_batch
-from ctrl.rig.closed_loop import to_runlog as to_runlog
-from ctrl.rig.generate import generate_log as generate_log
-from ctrl.rig.plant import PlantConfig as PlantConfig
-from ctrl.rig.sensors import SensorConfig as SensorConfig
-from ctrl.rig.true_rig import default_collector as default_collector
-from ctrl.rig.true_rig import default_plant_config as default_plant_config
-from ctrl.rig.true_rig import default_true_params as default_true_params
-from ctrl.rig.types import Controller as Controller
-from ctrl.rig.types import Measurement as Measurement
-from ctrl.rig.types import Reference as Reference
+from ident.core.lazy import lazy_facade as _lazy_facade
+
+_EXPORTS = {  # exported name: the module that defines it (imported on first use)
+    "SimResult": "ctrl.rig.closed_loop",
+    "simulate": "ctrl.rig.closed_loop",
+    "simulate_batch": "ctrl.rig.closed_loop",
+    "to_runlog": "ctrl.rig.closed_loop",
+    "generate_log": "ctrl.rig.generate",
+    "PlantConfig": "ctrl.rig.plant",
+    "SensorConfig": "ctrl.rig.sensors",
+    "default_collector": "ctrl.rig.true_rig",
+    "default_plant_config": "ctrl.rig.true_rig",
+    "default_true_params": "ctrl.rig.true_rig",
+    "Controller": "ctrl.rig.types",
+    "Measurement": "ctrl.rig.types",
+    "Reference": "ctrl.rig.types",
+}
+__all__ = list(_EXPORTS)
+__getattr__, __dir__ = _lazy_facade("ctrl.rig", globals(), _EXPORTS)

@@ -6,46 +6,19 @@ integrator (``ctrl.rig.plant``); the inverse-model fits stay in ``ident.fit``. S
 docs/identification.md, "Output error at the reversals".
 """
 
-from ctrl.sysid.output_error import (
-    OE_STRUCTURES as OE_STRUCTURES,
-)
-from ctrl.sysid.output_error import (
-    CollectorInfo as CollectorInfo,
-)
-from ctrl.sysid.output_error import (
-    OEData as OEData,
-)
-from ctrl.sysid.output_error import (
-    OEFit as OEFit,
-)
-from ctrl.sysid.output_error import (
-    OEStructure as OEStructure,
-)
-from ctrl.sysid.output_error import (
-    collector_info as collector_info,
-)
-from ctrl.sysid.output_error import (
-    fit_output_error as fit_output_error,
-)
-from ctrl.sysid.output_error import (
-    oe_data_from_log as oe_data_from_log,
-)
-from ctrl.sysid.output_error import (
-    reversal_windows as reversal_windows,
-)
-from ctrl.sysid.output_error import (
-    rollout as rollout,
-)
+from ident.core.lazy import lazy_facade as _lazy_facade
 
-__all__ = [
-    "OE_STRUCTURES",
-    "CollectorInfo",
-    "OEData",
-    "OEFit",
-    "OEStructure",
-    "collector_info",
-    "fit_output_error",
-    "oe_data_from_log",
-    "reversal_windows",
-    "rollout",
-]
+_EXPORTS = {  # exported name: the module that defines it (imported on first use)
+    "OE_STRUCTURES": "ctrl.sysid.output_error",
+    "CollectorInfo": "ctrl.sysid.output_error",
+    "OEData": "ctrl.sysid.output_error",
+    "OEFit": "ctrl.sysid.output_error",
+    "OEStructure": "ctrl.sysid.output_error",
+    "collector_info": "ctrl.sysid.output_error",
+    "fit_output_error": "ctrl.sysid.output_error",
+    "oe_data_from_log": "ctrl.sysid.output_error",
+    "reversal_windows": "ctrl.sysid.output_error",
+    "rollout": "ctrl.sysid.output_error",
+}
+__all__ = list(_EXPORTS)
+__getattr__, __dir__ = _lazy_facade("ctrl.sysid", globals(), _EXPORTS)

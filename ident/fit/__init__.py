@@ -3,24 +3,24 @@
 May import ``ident.core`` and ``ident.model``.
 """
 
-from ident.fit.codes import IdentCode as IdentCode
-from ident.fit.data import (
-    IdentData as IdentData,
-)
-from ident.fit.driver import (
-    identify as identify,
-)
-from ident.fit.export import export_fit as export_fit
-from ident.fit.export import load_fit as load_fit
-from ident.fit.feedforward import (
-    feedforward_table as feedforward_table,
-)
-from ident.fit.result import FitResult as FitResult
-from ident.fit.result import Prior as Prior
-from ident.fit.solvers import SOLVERS as SOLVERS
-from ident.fit.solvers import Adam as Adam
-from ident.fit.solvers import LeastSquares as LeastSquares
-from ident.fit.solvers import LevenbergMarquardt as LevenbergMarquardt
-from ident.fit.solvers import Solver as Solver
-from ident.fit.solvers import WeightedLeastSquares as WeightedLeastSquares
-from ident.fit.solvers import solver_from_name as solver_from_name
+from ident.core.lazy import lazy_facade as _lazy_facade
+
+_EXPORTS = {  # exported name: the module that defines it (imported on first use)
+    "IdentCode": "ident.fit.codes",
+    "IdentData": "ident.fit.data",
+    "identify": "ident.fit.driver",
+    "export_fit": "ident.fit.export",
+    "load_fit": "ident.fit.export",
+    "feedforward_table": "ident.fit.feedforward",
+    "FitResult": "ident.fit.result",
+    "Prior": "ident.fit.result",
+    "SOLVERS": "ident.fit.solvers",
+    "Adam": "ident.fit.solvers",
+    "LeastSquares": "ident.fit.solvers",
+    "LevenbergMarquardt": "ident.fit.solvers",
+    "Solver": "ident.fit.solvers",
+    "WeightedLeastSquares": "ident.fit.solvers",
+    "solver_from_name": "ident.fit.solvers",
+}
+__all__ = list(_EXPORTS)
+__getattr__, __dir__ = _lazy_facade("ident.fit", globals(), _EXPORTS)

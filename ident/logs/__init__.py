@@ -3,13 +3,17 @@
 May import ``ident.core``.
 """
 
-from ident.logs.runlog import RunLog as RunLog
-from ident.logs.runlog import make_meta as make_meta
-from ident.logs.runlog import read_log as read_log
-from ident.logs.runlog import validate_log as validate_log
-from ident.logs.runlog import write_log as write_log
-from ident.logs.tdms import (
-    import_tdms as import_tdms,
-)
-from ident.logs.validate import LogFormatError as LogFormatError
-from ident.logs.validate import ValidationLimits as ValidationLimits
+from ident.core.lazy import lazy_facade as _lazy_facade
+
+_EXPORTS = {  # exported name: the module that defines it (imported on first use)
+    "RunLog": "ident.logs.runlog",
+    "make_meta": "ident.logs.runlog",
+    "read_log": "ident.logs.runlog",
+    "validate_log": "ident.logs.runlog",
+    "write_log": "ident.logs.runlog",
+    "import_tdms": "ident.logs.tdms",
+    "LogFormatError": "ident.logs.validate",
+    "ValidationLimits": "ident.logs.validate",
+}
+__all__ = list(_EXPORTS)
+__getattr__, __dir__ = _lazy_facade("ident.logs", globals(), _EXPORTS)

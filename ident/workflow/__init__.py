@@ -3,10 +3,14 @@
 May import ``ident.core``, ``ident.model``, ``ident.logs`` and ``ident.fit``.
 """
 
-from ident.workflow.identify_run import IdentifyRun as IdentifyRun
-from ident.workflow.identify_run import identify_log as identify_log
-from ident.workflow.prepare import PrepConfig as PrepConfig
-from ident.workflow.prepare import prepare_data as prepare_data
-from ident.workflow.signal import (
-    ident_data_from_log as ident_data_from_log,
-)
+from ident.core.lazy import lazy_facade as _lazy_facade
+
+_EXPORTS = {  # exported name: the module that defines it (imported on first use)
+    "IdentifyRun": "ident.workflow.identify_run",
+    "identify_log": "ident.workflow.identify_run",
+    "PrepConfig": "ident.workflow.prepare",
+    "prepare_data": "ident.workflow.prepare",
+    "ident_data_from_log": "ident.workflow.signal",
+}
+__all__ = list(_EXPORTS)
+__getattr__, __dir__ = _lazy_facade("ident.workflow", globals(), _EXPORTS)

@@ -49,8 +49,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.linalg
-from filterpy.common import Q_continuous_white_noise
-from filterpy.kalman import KalmanFilter
 from scipy import signal as sps
 
 from ident.core.chunks import map_chunks
@@ -237,6 +235,8 @@ def savgol_derivatives(x, fs: float, cutoff_hz: float = DEFAULT_CUTOFF_HZ, polyo
 def _model(model, dt):
     if model not in _KALMAN_MODELS:
         raise ValueError(f"model: expected one of {sorted(_KALMAN_MODELS)}, got {model!r}")
+    from filterpy.common import Q_continuous_white_noise  # only the Kalman method needs it
+
     d = _KALMAN_MODELS[model]
     F = np.eye(d)
     for j in range(1, d):
@@ -294,6 +294,8 @@ def kalman_derivatives_filterpy(x, fs, meas_std, process_psd=None, cutoff_hz=Non
     Same arguments and returns as :func:`kalman_derivatives`; slow (about 6 s per axis for
     1e5 samples), for tests and spot checks.
     """
+    from filterpy.kalman import KalmanFilter  # the reference only (importing it takes 0.8 s)
+
     x, R, Q, F, P0, x0 = _kalman_setup(x, fs, meas_std, process_psd, cutoff_hz, model)
     d = F.shape[0]
     out = np.empty((x.shape[0], x.shape[1], d))
