@@ -11,16 +11,27 @@ Prints, in one process:
   gated), per sample, against filterpy's ``KalmanFilter`` predict + update on the host
   (the reference implementation), and their ratio; the two are checked to agree first.
 
+- ``hipsim track`` over a long test (``--stream-cycles``, default 1,000 cycles in blocks of
+  50, simulated once with ``experiments.studies.tracking.write_blocks`` or read from
+  ``--blocks DIR``): ``ident.track.stream.track_logs`` in this process with the next block
+  prepared in a worker thread (``prefetch=True``, the default) against one block after
+  another (``prefetch=False``, the baseline), their tables checked identical; then the
+  command itself in a fresh process (``python -m experiments.cli track``, JAX start-up,
+  tracing and loading the cached programs included), its wall time, real-time factor and
+  peak RSS.
+
 Timings are the best of ``--repeats`` after a compile run; on a shared machine they move by
 tens of percent between runs. Run:
 
-    python benchmarks/bench_track.py [--cycles 3] [--repeats 3]
+    python benchmarks/bench_track.py [--cycles 3] [--repeats 3] [--stream-cycles 1000]
+                                     [--blocks DIR] [--skip-loop]
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import jax
 import numpy as np
@@ -94,11 +105,87 @@ def filter_alone(n, repeats):
             "relative_difference": err}
 
 
+def stream(cycles: int, repeats: int, blocks: Path | None):
+    """``hipsim track`` over ``cycles`` cycles (see the module doc); prints its table."""
+    import resource
+    import shutil
+    import subprocess
+    import sys
+    import tempfile
+
+    from experiments.studies.tracking import _rig, write_blocks
+    from ident.model.params_io import save_params
+    from ident.track.stream import track_logs
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench_track_"))
+    try:
+        _, params, _ = _rig()
+        per_block = 50
+        if blocks is None:
+            blocks = tmp / "blocks"
+            t0 = time.perf_counter()
+            write_blocks(blocks, max(1, cycles // per_block), per_block)
+            print(f"simulated {cycles} cycles in {time.perf_counter() - t0:.1f} s")
+        files = sorted(f for f in blocks.iterdir() if f.suffix in (".parquet", ".csv"))
+        n_cycles = len(files) * per_block
+        warm = tmp / "warm"
+        warm.mkdir()
+        for f in files[:2]:
+            for g in (f, f.with_suffix(".json")):
+                shutil.copy(g, warm / g.name)
+        track_logs([warm], tmp / "out_warm", params, plots=False)  # compile
+        best = {}
+        for r in range(repeats):
+            for pre in (False, True):
+                out = tmp / f"out_{pre}_{r}"
+                t0 = time.perf_counter()
+                track_logs([blocks], out, params, prefetch=pre)
+                best[pre] = min(best.get(pre, float("inf")), time.perf_counter() - t0)
+        a = (tmp / "out_False_0" / "cycles.csv").read_bytes()
+        b = (tmp / "out_True_0" / "cycles.csv").read_bytes()
+        if a != b:
+            raise SystemExit("prefetch changed the per-cycle table")
+        print(f"track_logs over {n_cycles} cycles ({len(files)} blocks), in this process after "
+              f"compiling, best of {repeats} (plots included):")
+        for pre, label in ((False, "one block after another (baseline)"),
+                           (True, "next block prepared in a thread")):
+            print(f"  {label:38s} {best[pre]:6.2f} s, {n_cycles / best[pre]:6.1f}x real time")
+        print(f"  ratio baseline / prefetch {best[False] / best[True]:.2f} (tables identical)")
+        pfile = tmp / "params.json"
+        save_params(params, pfile)
+        walls = []
+        for r in range(repeats):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "experiments.cli", "track", str(blocks),
+                            "--out", str(tmp / f"cli_{r}"), "--params", str(pfile),
+                            "--no-progress"], check=True, capture_output=True)
+            walls.append(time.perf_counter() - t0)
+        peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+        print(f"hipsim track in a fresh process (start-up, tracing, cached programs, the "
+              f"torque-gain replay and plots included), {repeats} runs:")
+        print(f"  wall {min(walls):.2f}-{max(walls):.2f} s, {n_cycles / max(walls):.1f}-"
+              f"{n_cycles / min(walls):.1f}x real time, peak RSS {peak:.0f} MB")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--cycles", type=int, default=3)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--stream-cycles", type=int, default=1000)
+    ap.add_argument("--blocks", type=Path, default=None,
+                    help="block logs of 50 cycles each to stream (default: simulate them)")
+    ap.add_argument("--skip-loop", action="store_true",
+                    help="only the streaming part")
     args = ap.parse_args(argv)
+    if not args.skip_loop:
+        loop_and_filter(args)
+    if args.stream_cycles > 0:
+        stream(args.stream_cycles, args.repeats, args.blocks)
+
+
+def loop_and_filter(args):
     loop, n = closed_loop(args.cycles, args.repeats)
     base = loop["augmented-friction"]["us_per_sample"]
     adapt = loop["augmented-adaptive"]["us_per_sample"]

@@ -38,6 +38,7 @@ import json
 import math
 import os
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -270,7 +271,7 @@ def track_logs(paths, out, params: Params, *, config: TrackerConfig | None = Non
                progress: Callable[[int, int, str], None] | None = None,
                warn: Callable[[str], None] | None = None, plots: bool = True,
                stop_after: int | None = None, torque_gain=None,
-               torque_gain_source: str | None = None) -> TrackSummary:
+               torque_gain_source: str | None = None, prefetch: bool = True) -> TrackSummary:
     """Track the friction through a sequence of block logs; resume an interrupted run.
 
     Args:
@@ -292,6 +293,9 @@ def track_logs(paths, out, params: Params, *, config: TrackerConfig | None = Non
             torques are divided by it (:func:`ident.track.data.track_data_from_log`).
             None: 1. Part of the run's settings: a resume with other gains is refused.
         torque_gain_source: where the gains come from, recorded in ``track.json``.
+        prefetch: prepare the next block in a worker thread while the tracker filters this
+            one (the same rows either way; False: one block after another, the baseline of
+            ``benchmarks/bench_track.py``).
 
     Returns:
         :class:`TrackSummary`.
@@ -367,42 +371,64 @@ def track_logs(paths, out, params: Params, *, config: TrackerConfig | None = Non
                 "logs (more may follow) or --force to start over")
     skipped = [(b["path"], b["reason"]) for b in done if b["status"] == "skipped"]
     n_new = 0
-    for i in range(len(done), len(files)):
-        if stop_after is not None and n_new >= stop_after:
-            break
-        path = files[i]
-        reason = None
-        try:
-            log = read_log(path)
-        except (ValueError, OSError) as err:
-            reason = f"unreadable: {err}"
-        if reason is None:
-            _check_continues(state["prev"], log, path, state["skipped_since_good"])
-            rows, reason = _process_block(tracker, state, log, path, trim, cutoff_hz,
-                                          min_screw_speed, settings.get("torque_gain"))
-        if reason is not None:
-            state["gap_samples"] = int(state.get("gap_samples", 0)) + _samples_of(path, state)
-            skipped.append((str(path), reason))
-            if warn is not None:
-                warn(f"{path}: skipped ({reason})")
-            state["skipped_since_good"] = True
-            state["tail"] = None
+    # Block i + 1 is read and turned into tracked measurements in a worker thread while the
+    # tracker filters block i (the two use both cores; JAX and the readers release the GIL).
+    # Its preparation assumes block i succeeds: the overlap and the block index come from
+    # block i's log (_view_after); when block i is skipped instead, the prepared result no
+    # longer matches the state and block i + 1 is prepared again. At most one block ahead,
+    # so memory stays that of two blocks.
+    prep = _Prep(trim, cutoff_hz, min_screw_speed, settings.get("torque_gain"), tracker.params)
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        ahead = None  # (block index, the state view it assumed, future)
+        for i in range(len(done), len(files)):
+            if stop_after is not None and n_new >= stop_after:
+                break
+            path = files[i]
+            view = _view(state)
+            if ahead is not None and ahead[0] == i and ahead[1] == view:
+                res = ahead[2].result()
+            else:
+                if ahead is not None:
+                    ahead[2].result()
+                res = prep(path, view)
+            ahead = None
+            log, reason = res["log"], res["reason"]
+            if log is not None:
+                _check_continues(state["prev"], log, path, state["skipped_since_good"])
+            if prefetch and reason is None and i + 1 < len(files) and (
+                    stop_after is None or n_new + 1 < stop_after):
+                nxt = _view_after(log, path, res["k_block"], trim)
+                ahead = (i + 1, nxt, pool.submit(prep, files[i + 1], nxt))
             rows = []
-        if rows:
-            data = _csv_rows(rows)
-            with open(csv_path, "ab") as f:
-                f.write(data)
-                f.flush()
-                os.fsync(f.fileno())
-            state["csv_bytes"] = int(state["csv_bytes"]) + len(data)
-        done.append({"path": str(path), "status": "skipped" if reason else "ok",
-                     "reason": reason, "rows": len(rows),
-                     "hash": None if reason else log.content_hash()})
-        state["tracker"] = tracker.state_dict()
-        atomic_write_text(state_path, json.dumps(state) + "\n", overwrite=True)
-        n_new += 1
-        if progress is not None:
-            progress(i + 1, len(files), path.name)
+            if reason is None:
+                data = res["data"]
+                if tracker.k_next is not None and int(data.k[0]) != tracker.k_next:
+                    rows += tracker.gap(int(data.k[0]))
+                rows += tracker.process(data)
+                state.update(_view_after(log, path, res["k_block"], trim))
+            else:
+                state["gap_samples"] = int(state.get("gap_samples", 0)) + _samples_of(path,
+                                                                                      state)
+                skipped.append((str(path), reason))
+                if warn is not None:
+                    warn(f"{path}: skipped ({reason})")
+                state["skipped_since_good"] = True
+                state["tail"] = None
+            if rows:
+                data_bytes = _csv_rows(rows)
+                with open(csv_path, "ab") as f:
+                    f.write(data_bytes)
+                    f.flush()
+                    os.fsync(f.fileno())
+                state["csv_bytes"] = int(state["csv_bytes"]) + len(data_bytes)
+            done.append({"path": str(path), "status": "skipped" if reason else "ok",
+                         "reason": reason, "rows": len(rows),
+                         "hash": None if reason else log.content_hash()})
+            state["tracker"] = tracker.state_dict()
+            atomic_write_text(state_path, json.dumps(state) + "\n", overwrite=True)
+            n_new += 1
+            if progress is not None:
+                progress(i + 1, len(files), path.name)
     if state["tracker"] is None:
         state["tracker"] = tracker.state_dict()
         atomic_write_text(state_path, json.dumps(state) + "\n", overwrite=True)
@@ -425,44 +451,68 @@ def track_logs(paths, out, params: Params, *, config: TrackerConfig | None = Non
                         open_rows=len(open_rows), resumed=resumed, finished=finished, out=out)
 
 
-def _process_block(tracker: Tracker, state: dict, log: RunLog, path: Path, trim: float,
-                   cutoff_hz: float, min_screw_speed: float, torque_gain=None):
-    """Feed one block (after the overlap); returns (rows, None) or ([], reason)."""
+_VIEW_KEYS = ("prev", "tail", "skipped_since_good", "gap_samples")
+
+
+def _view(state: dict) -> dict:
+    """The part of the run's state a block's preparation depends on."""
+    return {k: state.get(k) for k in _VIEW_KEYS}
+
+
+def _view_after(log: RunLog, path: Path, k_block: int, trim: float) -> dict:
+    """The view after ``log`` (block ``path`` starting at test sample ``k_block``) was
+    processed: its last 2 x ``trim`` [s] raw samples as the next block's overlap, its rate, profile
+    and end (the next block's continuity check), nothing skipped since."""
     fs = log.sample_rate
-    n_trim = int(math.ceil(trim * fs - 1e-9))
-    start = _block_start(log)
-    prev = state["prev"]
-    if start is not None:
-        k_block = int(round(start * fs))
-    elif prev is not None:  # no test time: the skipped blocks' sizes are the gap
-        k_block = int(prev["k_end"]) + int(state.get("gap_samples", 0))
-    else:
-        k_block = 0
-    tail = state["tail"]
-    if tail is not None and not state["skipped_since_good"]:
-        joined, k0 = _concat(tail, log), k_block - len(tail["t_s"])
-    else:
-        joined, k0 = log, k_block
-    try:
-        data = track_data_from_log(joined, tracker.params, k0=k0, trim_s=trim,
-                                   cutoff_hz=cutoff_hz, min_screw_speed=min_screw_speed,
-                                   torque_gain=torque_gain)
-    except ValueError as err:  # FKError and bad-signal errors are ValueErrors
-        return [], f"cannot be processed: {err}"
-    rows = []
-    if tracker.k_next is not None and int(data.k[0]) != tracker.k_next:
-        rows += tracker.gap(int(data.k[0]))
-    rows += tracker.process(data)
+    n_keep = min(2 * int(math.ceil(trim * fs - 1e-9)), log.n_samples)
     cols = log.to_columns()
-    n_keep = min(2 * n_trim, log.n_samples)
-    state["tail"] = {c: np.asarray(v[-n_keep:]).tolist() for c, v in cols.items()}
-    state["prev"] = {"path": str(path), "rate": fs, "profile": list(_profile(log)),
+    start = _block_start(log)
+    return {"tail": {c: np.asarray(v[-n_keep:]).tolist() for c, v in cols.items()},
+            "prev": {"path": str(path), "rate": fs, "profile": list(_profile(log)),
                      "end_s": None if start is None else start + log.n_samples / fs,
                      "k_end": k_block + log.n_samples, "n": log.n_samples,
-                     "ref_tail": np.asarray(log.ref_q[-2:]).tolist()}
-    state["skipped_since_good"] = False
-    state["gap_samples"] = 0
-    return rows, None
+                     "ref_tail": np.asarray(log.ref_q[-2:]).tolist()},
+            "skipped_since_good": False, "gap_samples": 0}
+
+
+class _Prep:
+    """Read one block and turn it (after the overlap) into tracked measurements:
+    ``prep(path, view)`` -> {"log", "data", "k_block", "reason"} (``reason`` None, or why the
+    block is skipped; ``log`` None when it cannot be read). Pure in the view: it runs in the
+    worker thread one block ahead."""
+
+    def __init__(self, trim, cutoff_hz, min_screw_speed, torque_gain, params):
+        self.trim, self.cutoff_hz, self.min_speed = trim, cutoff_hz, min_screw_speed
+        self.torque_gain, self.params = torque_gain, params
+
+    def __call__(self, path: Path, view: dict) -> dict:
+        try:
+            log = read_log(path)
+        except (ValueError, OSError) as err:
+            return {"log": None, "data": None, "k_block": None, "reason": f"unreadable: {err}"}
+        fs = log.sample_rate
+        start = _block_start(log)
+        prev = view["prev"]
+        if start is not None:
+            k_block = int(round(start * fs))
+        elif prev is not None:  # no test time: the skipped blocks' sizes are the gap
+            k_block = int(prev["k_end"]) + int(view.get("gap_samples") or 0)
+        else:
+            k_block = 0
+        tail = view["tail"]
+        if tail is not None and not view["skipped_since_good"]:
+            joined, k0 = _concat(tail, log), k_block - len(tail["t_s"])
+        else:
+            joined, k0 = log, k_block
+        try:
+            data = track_data_from_log(joined, self.params, k0=k0, trim_s=self.trim,
+                                       cutoff_hz=self.cutoff_hz,
+                                       min_screw_speed=self.min_speed,
+                                       torque_gain=self.torque_gain)
+        except ValueError as err:  # FKError and bad-signal errors are ValueErrors
+            return {"log": log, "data": None, "k_block": k_block,
+                    "reason": f"cannot be processed: {err}"}
+        return {"log": log, "data": data, "k_block": k_block, "reason": None}
 
 
 def _samples_of(path: Path, state: dict) -> int:

@@ -382,8 +382,13 @@ class Tracker:
     # ----------------------------------------------------------------------- internals
 
     def _noise_estimate(self, d: TrackData) -> np.ndarray:
-        A_s, b_s, c_s, n_s = (np.asarray(v) for v in _window_sums(
-            jnp.asarray(d.H), jnp.asarray(d.y), jnp.asarray(d.mask)))
+        # the same sums as _window_sums, in numpy (once per run: not worth compiling)
+        w = np.asarray(d.mask, dtype=np.float64)
+        H, y = np.asarray(d.H), np.asarray(d.y)
+        A_s = np.einsum("nmp,nm,nmq->mpq", H, w, H)
+        b_s = np.einsum("nmp,nm,nm->mp", H, w, y)
+        c_s = np.einsum("nm,nm->m", w, y * y)
+        n_s = w.sum(axis=0)
         _, _, _, r_hat = cycle_fit(A_s, b_s, c_s, n_s, np.ones(3),
                                    self.config.sensor_noise_std**2, self.free)
         if not np.all(np.isfinite(r_hat)):
