@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 from jax import lax
 
+from ident.core.aot import exported_jit
 from ident.core.linalg3 import det3, solve3
 from ident.model.leg_kinematics import kinematics
 from ident.model.params import Params
@@ -105,7 +106,7 @@ def _fk_single(params, L_target, q0, tol, max_iter, max_step, q_bound):
     return FKResult(q, code, it, jnp.max(jnp.abs(f)))
 
 
-@jax.jit
+@exported_jit
 def _fk_batched(params, L_target, q0, tol, max_iter, max_step, q_bound):
     shape = L_target.shape[:-1]
     Lf = L_target.reshape(-1, 3)

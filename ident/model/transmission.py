@@ -4,6 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ident.core.aot import exported_jit
 from ident.core.chunks import map_chunks
 from ident.core.linalg3 import matmul
 from ident.model.leg_kinematics import kinematics
@@ -44,7 +45,9 @@ def screw_state(params: Params, q, qd=None):
     return screw_angles(params, k.L[..., 0, :]), screw_angles(params, k.Ld)
 
 
-_screw_state_rows = jax.jit(jax.vmap(screw_state, in_axes=(None, 0, 0)))
+@exported_jit
+def _screw_state_rows(params: Params, q, qd):
+    return jax.vmap(screw_state, in_axes=(None, 0, 0))(params, q, qd)
 
 
 def screw_states(params: Params, q, qd):

@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ident.core.aot import exported_jit
 from ident.core.errors import HipsimInputError
 from ident.model.leg_kinematics import KinematicsResult, kinematics
 from ident.model.params import Params
@@ -112,7 +113,7 @@ class _Margins(NamedTuple):
     det_Jb: jax.Array
 
 
-@jax.jit
+@exported_jit
 def _margin_rows(params: Params, q):
     z = jnp.zeros_like(q)
     k = kinematics(params, q, z, z)

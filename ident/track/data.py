@@ -28,6 +28,7 @@ from typing import NamedTuple
 import jax
 import numpy as np
 
+from ident.core.aot import exported_jit
 from ident.core.chunks import map_chunks
 from ident.model.params import Params
 from ident.model.regressor import (
@@ -101,7 +102,7 @@ class TrackData(NamedTuple):
     load: np.ndarray
 
 
-@partial(jax.jit, static_argnames=("spec",))
+@exported_jit(static_argnames=("spec",))
 def _columns(params, spec, q, qd, qdd, load, tau):
     Y, tau0 = regressor(params, spec, q, qd, qdd, load)
     _, thd = jax.vmap(lambda a, b: screw_state(params, a, b))(q, qd)

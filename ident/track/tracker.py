@@ -33,13 +33,13 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from functools import partial
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
+from ident.core.aot import exported_jit
 from ident.model.params import Params
 from ident.track.data import TRACKED_NAMES, TrackData, specimen_mu, tracked_scales, tracked_values
 from ident.track.kalman import KFState, kf_step
@@ -149,7 +149,7 @@ def _window_sums(H, y, m):
     return A, b, c, jnp.sum(w, axis=0)
 
 
-@partial(jax.jit, static_argnames=())
+@exported_jit
 def _run_windows(x, P, Hw, yw, mw, valid, Q, r, alpha, chi2_thr, reset, prior_var):
     """Scan over windows: alarm test, reset, then the per-sample filter over the window."""
     keep = 1.0 - reset

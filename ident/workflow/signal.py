@@ -51,6 +51,7 @@ import numpy as np
 import scipy.linalg
 from scipy import signal as sps
 
+from ident.core.aot import exported_jit
 from ident.core.chunks import map_chunks
 from ident.core.errors import HipsimInputError
 from ident.core.linalg3 import det3, matmul, solve3
@@ -508,7 +509,7 @@ def screw_to_gait(params: Params, theta, q0=None, tol: float = 1e-12, first_samp
     return np.asarray(res.q), code
 
 
-@jax.jit
+@exported_jit
 def _gait_rates(params, q, Ld, Ldd):
     z = jnp.zeros_like(q)
     k0 = kinematics(params, q, z, z)

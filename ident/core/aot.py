@@ -1,0 +1,165 @@
+"""Programs exported ahead of time (``jax.export``): later processes skip the Python tracing.
+
+JAX's persistent compilation cache (:mod:`ident.core.runtime`) keeps the compiled XLA
+programs between processes, but every process still traces each jitted function in Python
+and lowers it before the cache can be asked: 1.9 s of tracing and 0.7 s of lowering of the
+3.5 s that ``hipsim track`` spent on its programs with a warm cache (2-core machine,
+2026-12-23). :func:`exported_jit` is ``jax.jit`` for the few large top-level programs: on
+the first call with a new signature (the shapes and dtypes of the array arguments, the
+values of the static ones) it traces the function once, serialises it with
+``jax.export`` and writes it to ``<compile cache>/export/``; later processes deserialise
+that file (milliseconds) instead of tracing. The compiled program then comes out of the
+persistent cache as before.
+
+Safety: a file is keyed by a digest of the function's name, its signature, the JAX and
+jaxlib versions, the float64 setting and the source of every ``ident`` and ``ctrl`` module
+(any code change makes new files). Inside another trace (a tracer among the arguments),
+with the compile cache off, or with ``HIPSIM_EXPORT=off``, the call is the plain
+``jax.jit`` of the function. A file that cannot be read is traced again and rewritten.
+The exported program is the same jaxpr as the jitted one; the tests check that the
+results are identical bit for bit.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import inspect
+import os
+import pickle
+import threading
+from pathlib import Path
+
+import jax
+import numpy as np
+
+__all__ = ["ENV_EXPORT", "exported_jit", "export_dir", "source_digest"]
+
+ENV_EXPORT = "HIPSIM_EXPORT"
+"""``off`` (also 0, no, false): every :func:`exported_jit` function is a plain ``jax.jit``."""
+_OFF = ("0", "off", "no", "false", "none")
+_PACKAGES = ("ident", "ctrl")
+_digest_lock = threading.Lock()
+_digest: str | None = None
+
+
+def source_digest() -> str:
+    """sha256 of the source of every module of ``ident`` and ``ctrl`` and of the JAX
+    versions and settings that shape a program (computed once per process)."""
+    global _digest
+    with _digest_lock:
+        if _digest is None:
+            h = hashlib.sha256()
+            root = Path(__file__).resolve().parents[2]
+            for pkg in _PACKAGES:
+                for f in sorted((root / pkg).rglob("*.py")):
+                    h.update(str(f.relative_to(root)).encode())
+                    h.update(f.read_bytes())
+            import jaxlib
+
+            h.update(f"jax {jax.__version__} jaxlib {jaxlib.__version__} "
+                     f"x64 {jax.config.jax_enable_x64}".encode())
+            _digest = h.hexdigest()
+    return _digest
+
+
+def export_dir() -> Path | None:
+    """``<compile cache>/export`` or None when the compile cache or export is off."""
+    if os.environ.get(ENV_EXPORT, "").strip().lower() in _OFF:
+        return None
+    from ident.core.runtime import compile_cache_dir
+
+    d = compile_cache_dir()
+    return None if d is None else d / "export"
+
+
+def _spec(leaf):
+    a = np.asarray(leaf) if not isinstance(leaf, jax.Array) else leaf
+    return tuple(a.shape), str(a.dtype)
+
+
+def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = ()):
+    """``jax.jit(fn, static_argnames=...)``, with the traced program kept on disk.
+
+    Use as a decorator on a pure function of arrays and pytrees of arrays (``Params``
+    included) whose static arguments are hashable values with a stable ``repr``. Keyword
+    arguments are bound to their positions first, so a call by keyword and one by position
+    share a program.
+    """
+    if fn is None:
+        return functools.partial(exported_jit, static_argnames=static_argnames)
+    jitted = jax.jit(fn, static_argnames=static_argnames)
+    sig = inspect.signature(fn)
+    names = list(sig.parameters)
+    static = set(static_argnames)
+    memo: dict = {}
+    lock = threading.Lock()
+    qual = f"{fn.__module__}.{fn.__qualname__}"
+
+    @functools.wraps(fn)
+    def call(*args, **kwargs):
+        folder = export_dir()
+        bound = sig.bind(*args, **kwargs)
+        bound.apply_defaults()
+        values = bound.arguments
+        dyn = [values[n] for n in names if n not in static]
+        stat = tuple((n, values[n]) for n in names if n in static)
+        leaves, treedef = jax.tree_util.tree_flatten(dyn)
+        if folder is None or any(isinstance(v, jax.core.Tracer) for v in leaves):
+            return jitted(*args, **kwargs)
+        specs = tuple(_spec(v) for v in leaves)
+        key = (treedef, specs, stat)
+        with lock:
+            prog = memo.get(key)
+            if prog is None:
+                prog = _load_or_export(folder, qual, fn, names, static, stat, treedef, specs,
+                                       leaves)
+                memo[key] = prog
+        run, out_tree = prog
+        arrays = [jax.numpy.asarray(v, dtype=d) for v, (_, d) in zip(leaves, specs,
+                                                                     strict=True)]
+        return jax.tree_util.tree_unflatten(out_tree, run(*arrays))
+
+    call.jitted = jitted
+    return call
+
+
+def _load_or_export(folder: Path, qual, fn, names, static, stat, treedef, specs, leaves):
+    h = hashlib.sha256()
+    h.update(source_digest().encode())
+    h.update(f"{qual}|{treedef}|{specs}|{stat!r}".encode())
+    path = folder / f"{qual.rsplit('.', 1)[-1].strip('_')}-{h.hexdigest()[:32]}.bin"
+    if path.is_file():
+        try:
+            blob = pickle.loads(path.read_bytes())
+            exp = jax.export.deserialize(bytearray(blob["exported"]))
+            return jax.jit(exp.call), blob["out_tree"]
+        except Exception:  # noqa: BLE001  (a damaged or foreign file: trace again)
+            pass
+    stat_d = dict(stat)
+    out_tree = []
+
+    def flat(*lv):
+        dyn = jax.tree_util.tree_unflatten(treedef, lv)
+        it = iter(dyn)
+        kw = {n: (stat_d[n] if n in static else next(it)) for n in names}
+        out = fn(**kw)
+        o_leaves, o_tree = jax.tree_util.tree_flatten(out)
+        out_tree.append(o_tree)
+        return o_leaves
+
+    shapes = [jax.ShapeDtypeStruct(s, d) for s, d in specs]
+    exp = jax.export.export(jax.jit(flat))(*shapes)
+    try:
+        blob = bytes(exp.serialize())
+    except ImportError:  # jax's serialiser needs flatbuffers (a dependency): without it,
+        return jax.jit(exp.call), out_tree[0]  # the program is kept for this process only
+    try:
+        from ident.core.atomic import atomic_write_bytes
+
+        folder.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(path, pickle.dumps({"exported": blob, "out_tree": out_tree[0]}),
+                           overwrite=True)
+    except OSError:  # a read-only cache: run without keeping it
+        pass
+    return jax.jit(exp.call), out_tree[0]

@@ -1,0 +1,101 @@
+"""Programs exported ahead of time (``ident.core.aot.exported_jit``): the same results as
+``jax.jit`` bit for bit, kept on disk so that a later process does not trace, and the plain
+``jax.jit`` wherever exporting cannot apply."""
+
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ident.core import aot
+
+
+@pytest.fixture
+def cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("HIPSIM_COMPILE_CACHE", str(tmp_path / "xla"))
+    monkeypatch.delenv("HIPSIM_EXPORT", raising=False)
+    return tmp_path / "xla" / "export"
+
+
+def _poly(params, x, power):
+    return {"y": params["a"] * x**power + params["b"], "n": jnp.sum(x)}
+
+
+def test_same_results_as_jit_and_a_file_per_signature(cache):
+    f = aot.exported_jit(_poly, static_argnames=("power",))
+    p = {"a": jnp.asarray(1.5), "b": jnp.arange(3.0)}
+    x = np.linspace(0.0, 1.0, 3)
+    for power in (2, 3):
+        got, want = f(p, x, power=power), f.jitted(p, x, power=power)
+        assert np.array_equal(got["y"], want["y"]) and np.array_equal(got["n"], want["n"])
+    assert np.array_equal(f(p, x, 2)["y"], f(p, x, power=2)["y"])  # by position: one program
+    assert len(list(cache.iterdir())) == 2
+    f(p, np.linspace(0.0, 1.0, 3)[:, None] * np.ones((1, 3)), 2)  # another shape: another
+    # program
+    assert len(list(cache.iterdir())) == 3
+
+
+def test_inside_another_trace_and_switched_off_it_is_plain_jit(cache, monkeypatch):
+    f = aot.exported_jit(_poly, static_argnames=("power",))
+    p = {"a": jnp.asarray(2.0), "b": jnp.zeros(3)}
+    xs = np.arange(6.0).reshape(2, 3)
+    batched = jax.vmap(lambda x: f(p, x, 2)["y"])(xs)  # tracers: nothing exported
+    assert np.array_equal(batched, 2.0 * xs**2) and not cache.exists()
+    monkeypatch.setenv("HIPSIM_EXPORT", "off")
+    assert np.array_equal(f(p, xs[0], 2)["y"], 2.0 * xs[0] ** 2) and not cache.exists()
+
+
+def test_a_later_process_loads_the_program_without_tracing_and_a_damaged_file_is_redone(
+        tmp_path, cache):
+    mod = tmp_path / "toymod.py"
+    mod.write_text(textwrap.dedent('''
+        import sys
+        from pathlib import Path
+        import jax.numpy as jnp
+        import ident
+        from ident.core.aot import exported_jit
+
+        @exported_jit
+        def twice(x):
+            n = Path(sys.argv[1])
+            n.write_text(str(int(n.read_text() or 0) + 1))  # runs only when traced
+            return 2.0 * jnp.sin(x)
+
+        if __name__ == "__main__":
+            print(repr(float(twice(jnp.asarray(0.3))[()])))
+    '''))
+    count = tmp_path / "traces.txt"
+    count.write_text("")
+
+    def run():
+        return subprocess.run([sys.executable, str(mod), str(count)], check=True,
+                              capture_output=True, text=True).stdout.strip()
+
+    first = run()
+    assert count.read_text() == "1"
+    assert run() == first and count.read_text() == "1"  # loaded: not traced again
+    (f,) = cache.iterdir()
+    f.write_bytes(b"not a program")
+    assert run() == first and count.read_text() == "2"  # traced again, file rewritten
+    assert run() == first and count.read_text() == "2"
+
+
+def test_the_forward_kinematics_program_is_the_jitted_one(cache):
+    import ident
+    from ident.model import fk_solver
+
+    p = ident.default_params()
+    q = np.array([[0.2, -0.05, 0.1], [0.0, 0.1, -0.2]])
+    L1 = ident.kinematics(p, q, np.zeros_like(q), np.zeros_like(q)).L[:, 0, :]
+    got = ident.forward_kinematics(p, L1)
+    args = (p, jnp.asarray(L1), jnp.zeros(3), jnp.asarray(1e-12), jnp.asarray(30, jnp.int32),
+            jnp.asarray(0.2), jnp.asarray(1.5))
+    want = fk_solver._fk_batched.jitted(*args)
+    for a, b in zip(got, want, strict=True):
+        assert np.array_equal(np.asarray(a), np.asarray(b))
+    assert np.abs(np.asarray(got.q) - q).max() < 1e-12
+    assert len(list(cache.iterdir())) == 1
