@@ -40,7 +40,9 @@ def configuration_stats(table, by: list[str]) -> list[dict]:
     Returns:
         One dict per combination: the axis values, ``n_ok``, ``n_error``, and per fitted
         quantity q: ``bias_pct:q``, ``spread_pct:q``, ``coverage:q``, ``spread_over_crb:q``
-        (when ``crb__q`` exists); and ``rms_ratio``, ``rms_m2_deg`` (when present).
+        (when ``crb__q`` exists); and ``rms_ratio``, ``rms_m2_deg`` and the draw band
+        ``draw_rms_ratio_p2_5``, ``draw_rms_ratio_p97_5`` (means over the seeds, when
+        present).
     """
     cols = _cols(table)
     n = table.num_rows
@@ -66,7 +68,8 @@ def configuration_stats(table, by: list[str]) -> list[dict]:
                 est = np.array([_f(cols[f"est__{q}"][i]) for i in ok])
                 crb = np.array([_f(cols[f"crb__{q}"][i]) for i in ok])
                 rec[f"spread_over_crb:{q}"] = float(est.std(ddof=1) / crb.mean())
-        for m in ("rms_ratio", "rms_m2_deg", "heldout_nrms"):
+        for m in ("rms_ratio", "rms_m2_deg", "heldout_nrms", "draw_rms_ratio_p2_5",
+                  "draw_rms_ratio_p97_5"):
             if m in cols:
                 v = np.array([_f(cols[m][i]) for i in ok])
                 v = v[np.isfinite(v)]
@@ -136,13 +139,17 @@ def write_report(spec: SweepSpec, table, out: Path, *, wall_s: float, run_s: flo
             lines += _md_table(stats, by, "spread_over_crb", params,
                                lambda v: f"{v:.3f}") + [""]
     if "rms_ratio" in cols:
+        band = "draw_rms_ratio_p2_5" in cols
+        head = [*by, "RMS error [deg]", "ratio to reference"] + (
+            ["(b) over parameter draws: ratio 2.5-97.5 %"] if band else []) + ["n"]
         lines += ["## Tracking (platform m2, mean over the seeds)", "",
-                  "| " + " | ".join([*by, "RMS error [deg]", "ratio to reference", "n"]) + " |",
-                  "|" + "---|" * (len(by) + 3)]
+                  "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for r in stats:
+            extra = [f"{r.get('draw_rms_ratio_p2_5', math.nan):.3f}-"
+                     f"{r.get('draw_rms_ratio_p97_5', math.nan):.3f}"] if band else []
             lines.append("| " + " | ".join([*(_v(r[a]) for a in by),
                                             f"{r.get('rms_m2_deg', math.nan):.4g}",
-                                            f"{r.get('rms_ratio', math.nan):.3f}",
+                                            f"{r.get('rms_ratio', math.nan):.3f}", *extra,
                                             str(r["n_ok"])]) + " |")
         lines.append("")
     errors = [(cols["point"][i], cols["error"][i]) for i in range(n) if status[i] != "ok"]

@@ -48,7 +48,8 @@ def run_sweep(spec: SweepSpec | str | Path, out, *, executor: str = "local",
               num_cpus: int | None = None, report: bool = True,
               task_fn: Callable | None = None, compile_cache: str | None | bool = True,
               say: Callable[[str], None] | None = None,
-              progress: bool = True, max_points: int | None = None) -> SweepOutcome:
+              progress: bool = True, max_points: int | None = None,
+              driver_tasks: bool | None = None) -> SweepOutcome:
     """Run a sweep into ``out``, resuming what an earlier run of the same spec left.
 
     Args:
@@ -69,6 +70,9 @@ def run_sweep(spec: SweepSpec | str | Path, out, *, executor: str = "local",
             trial run of a large study, or one slice of it; the next run resumes). A task
             that batches several points runs whole, so the last task may take the count a
             little past it. None: every pending point.
+        driver_tasks: with "ray", also run tasks in this process while the cluster starts
+            (:func:`experiments.sweep.executors.run_ray`); None: only when the cluster is
+            started here.
 
     Raises:
         SpecError (a ValueError): bad spec. FileExistsError: ``out`` holds another spec's
@@ -137,7 +141,7 @@ def run_sweep(spec: SweepSpec | str | Path, out, *, executor: str = "local",
             run_local(todo, settings, on_done, task_fn=task_fn, compile_cache=cache)
         else:
             run_ray(todo, settings, on_done, address=address, num_cpus=num_cpus,
-                    task_fn=task_fn, compile_cache=cache)
+                    task_fn=task_fn, compile_cache=cache, driver_tasks=driver_tasks)
         if bar is not None:
             bar.close()
         run_s = time.perf_counter() - t_run

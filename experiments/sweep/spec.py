@@ -48,6 +48,10 @@ _IDENTIFY = {"cutoff_hz": "auto", "holdout_cycles": 2, "min_screw_speed": 10.0,
              "noise_only_intervals": False, "derivatives": "butter"}
 _COMPARE = {"cycles": 2, "reference": "plain-pd", "warmup_s": 0.2}
 _RUN = {"batch": 1, "retries": 1}
+_OPTIONAL = {"generate": {"vmap": False}, "compare": {"draws": 0}}
+"""Keys added after the first specs were written: at their default they are left out of the
+normalised spec, so the hash of a spec that does not name them is what it was."""
+_MAX_DRAWS = 10_000
 _OUTPUTS = {"keep": list(OUTPUTS)}
 _VALUE_FORMS = {"range", "linspace", "logspace", "draw"}
 _DRAW = {"draw", "low", "high", "n", "seed"}
@@ -210,9 +214,14 @@ def parse_spec(text: str, source: str = "<string>") -> SweepSpec:
         t = raw.get(tname, {})
         if not isinstance(t, dict):
             raise SpecError(f"{source}: [{tname}]: expected a table")
-        _known(t, set(defaults), source, f"[{tname}]")
+        _known(t, set(defaults) | set(_OPTIONAL.get(tname, {})), source, f"[{tname}]")
         tables[tname] = {**defaults, **t}
     _check_options(tables, stages, source)
+    for tname, opt in _OPTIONAL.items():
+        for k, default in opt.items():
+            v = tables[tname].get(k, default)
+            if v == default and type(v) is type(default):
+                tables[tname].pop(k, None)
     grids = raw.get("grid")
     if grids is None:
         raise SpecError(f"{source}: no [grid] table: name at least one axis of {AXES}")
@@ -444,6 +453,23 @@ def _check_options(t: dict, stages, source) -> None:
                         f"{', '.join(_choices()['controller'])}, got {c['reference']!r}")
     r["batch"] = _num(r["batch"], 1, source, "[run] batch", integer=True)
     r["retries"] = _num(r["retries"], 0, source, "[run] retries", integer=True, hi=5)
+    if "vmap" in g:
+        if not isinstance(g["vmap"], bool):
+            raise SpecError(f"{source}: [generate] vmap: expected true or false, got "
+                            f"{g['vmap']!r}")
+        if g["vmap"] and g["source"] != "rig":
+            raise SpecError(f"{source}: [generate] vmap = true simulates the seeds of a task "
+                            "in one closed-loop run: only with source = 'rig' (exact "
+                            "motion's least squares batches the seeds by itself)")
+        if g["vmap"] and r["batch"] < 2:
+            raise SpecError(f"{source}: [generate] vmap = true needs [run] batch >= 2 (the "
+                            f"seeds simulated together), got batch = {r['batch']}")
+    if "draws" in c:
+        c["draws"] = _num(c["draws"], 0, source, "[compare] draws", integer=True,
+                          hi=_MAX_DRAWS)
+        if c["draws"] and "compare" not in stages:
+            raise SpecError(f"{source}: [compare] draws = {c['draws']} needs the 'compare' "
+                            f"stage, which stages = {list(stages)} does not run")
     keep = o["keep"]
     if not isinstance(keep, list) or any(k not in OUTPUTS for k in keep):
         raise SpecError(f"{source}: [outputs] keep: expected a list of {', '.join(OUTPUTS)}, "

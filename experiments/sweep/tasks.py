@@ -9,6 +9,12 @@ calls the library's stage functions (:func:`ctrl.rig.generate.generate_log`,
 
 A point that raises is retried once (``[run] retries``) and then recorded with
 ``status = "error"`` and the message; the other points of the batch go on.
+
+Batches: least squares on exact motion fits every seed of a task in one vmapped call
+(:func:`_exact_ls_batch`); on the simulated rig with ``[generate] vmap = true`` the seeds of
+a task are simulated in one vmapped closed-loop run (:func:`_rig_logs`) and the later
+stages run per point on their logs. A point of such a batch that fails is retried alone
+(its own ``generate_log``), so retries stay per point.
 """
 
 from __future__ import annotations
@@ -55,6 +61,8 @@ def run_task(settings: dict, points: list[dict], compile_cache: str | None = Non
     exact = settings["generate"]["source"] == "exact"
     if exact and "identify" in settings["stages"] and points[0]["axes"]["method"] == "ls":
         return _exact_ls_batch(settings, points, task_index)
+    if not exact and settings["generate"].get("vmap", False):
+        return _rig_batch(settings, points, task_index)
     return [_with_retries(settings, p, task_index) for p in points]
 
 
@@ -70,14 +78,22 @@ def base_row(settings: dict, p: dict, task_index: int) -> dict:
             "jax_version": jax.__version__, "host": socket.gethostname(), "pid": os.getpid()}
 
 
-def _with_retries(settings, p, task_index) -> dict:
+def _with_retries(settings, p, task_index, log=None, generate_s: float = 0.0) -> dict:
+    """One point, retried; ``log``: its log from a vmapped batch run (the first attempt
+    uses it, or raises it when it is the exception of that seed), ``generate_s`` its share
+    of that run's wall time."""
     tries = 1 + int(settings.get("retries", 1))
     for attempt in range(1, tries + 1):
         row = base_row(settings, p, task_index)
         row["attempts"] = attempt
         t0 = time.perf_counter()
         try:
-            row.update(_point(settings, p["axes"]))
+            if attempt == 1 and log is not None:
+                if isinstance(log, Exception):
+                    raise log
+                row.update(_rig_point(settings, p["axes"], log=log, generate_s=generate_s))
+            else:
+                row.update(_point(settings, p["axes"]))
         except Exception as err:  # recorded: the sweep goes on (module docstring)
             if attempt < tries:
                 continue
@@ -85,7 +101,8 @@ def _with_retries(settings, p, task_index) -> dict:
             row.update(status="error", attempts=attempt,
                        error=f"{type(err).__name__}: {err}"[:2000],
                        traceback=traceback.format_exc()[-4000:])
-        row[f"{TIMING_PREFIX}point_s"] = time.perf_counter() - t0
+        row[f"{TIMING_PREFIX}point_s"] = time.perf_counter() - t0 + (
+            generate_s if attempt == 1 and log is not None else 0.0)
         return _keep(settings, row)
     raise AssertionError("unreachable")  # pragma: no cover
 
@@ -96,7 +113,7 @@ _GROUPS = {"estimates": ("est__", "std__", "std_noise__", "crb__", "truth__",
            "gains": ("gain_", "common_factor"),
            "validation": ("heldout_nrms", "cutoff_hz", "fit_code", "fit_message"),
            "tracking": ("rms_m2_deg", "max_m2_deg", "reversal_m2_deg", "rms_ratio",
-                        "tau_rms_max", "saturation_max", "mismatch_deg"),
+                        "tau_rms_max", "saturation_max", "mismatch_deg", "draw_"),
            "timings": (TIMING_PREFIX,)}
 
 
@@ -122,31 +139,46 @@ def _point(settings, axes) -> dict:
     return _rig_point(settings, axes)
 
 
-def _rig_point(settings, axes) -> dict:
-    """generate -> identify -> compare on the simulated rig (the stages of the spec)."""
+def _rig_setup(settings, axes):
+    """(profile, plant, sensors) of a rig point."""
+    from ctrl.rig.true_rig import default_plant_config
+    from ident.model.profiles import builtin_profile
+
+    return (builtin_profile(axes["profile"]),
+            default_plant_config(friction_law=axes["friction_law"]), _sensors(settings, axes))
+
+
+def _log_columns(log) -> dict:
+    tau = np.asarray(log.tau)
+    return {"n_samples": int(tau.shape[0]),
+            "log_tau_rms_max": float(np.sqrt(np.mean(tau**2, axis=0)).max()),
+            "log_hash": log.content_hash()}
+
+
+def _rig_point(settings, axes, log=None, generate_s: float = 0.0) -> dict:
+    """generate -> identify -> compare on the simulated rig (the stages of the spec).
+
+    ``log``: the point's log from a vmapped batch run (:func:`_rig_logs`), which then
+    replaces the generate stage (``generate_s``: its share of that run's wall time).
+    """
     import dataclasses
 
     import jax
 
     from ctrl.rig.closed_loop import run_sensor_errors
     from ctrl.rig.generate import generate_log
-    from ctrl.rig.true_rig import default_plant_config
-    from ident.model.profiles import builtin_profile
     from ident.workflow.identify_run import identify_log
     from ident.workflow.prepare import PrepConfig
 
     g, idn, stages = settings["generate"], settings["identify"], settings["stages"]
     row = {}
     t0 = time.perf_counter()
-    profile = builtin_profile(axes["profile"])
-    plant = default_plant_config(friction_law=axes["friction_law"])
-    sensors = _sensors(settings, axes)
-    log = generate_log(plant, sensors, profile, int(axes["cycles"]), int(axes["seed"]),
-                       skip_cycles=g["warmup_cycles"], control_rate_hz=g["rate_hz"])
-    tau = np.asarray(log.tau)
-    row.update(n_samples=int(tau.shape[0]), log_tau_rms_max=float(np.sqrt(
-        np.mean(tau**2, axis=0)).max()), log_hash=log.content_hash())
-    row[f"{TIMING_PREFIX}generate_s"] = time.perf_counter() - t0
+    profile, plant, sensors = _rig_setup(settings, axes)
+    if log is None:
+        log = generate_log(plant, sensors, profile, int(axes["cycles"]), int(axes["seed"]),
+                           skip_cycles=g["warmup_cycles"], control_rate_hz=g["rate_hz"])
+    row.update(_log_columns(log))
+    row[f"{TIMING_PREFIX}generate_s"] = (time.perf_counter() - t0) + generate_s
     if "identify" not in stages:
         return row
 
@@ -194,30 +226,159 @@ def _rig_point(settings, axes) -> dict:
         return row
 
     t0 = time.perf_counter()
-    row.update(_compare(settings, axes, fit.params, plant, profile, sensors))
+    row.update(_compare(settings, axes, fit, plant, profile, sensors))
     row[f"{TIMING_PREFIX}compare_s"] = time.perf_counter() - t0
     return row
 
 
-def _compare(settings, axes, identified, plant, profile, sensors) -> dict:
+def _compare(settings, axes, fit, plant, profile, sensors) -> dict:
+    """run_comparison of (reference, controller) with the identified parameters; with
+    ``[compare] draws = S`` also variant (b) over S draws from the fit's covariance (as
+    ``hipsim identify`` then ``hipsim compare --uncertainty-samples S``), its band kept."""
     from ctrl.compare.comparison import run_comparison
     from ctrl.compare.variants import PLATFORM
 
     c = settings["compare"]
     ctl, ref = axes["controller"], c["reference"]
     variants = (ref,) if ctl == ref else (ref, ctl)
+    identified, draws, why = _parameter_draws(fit, int(c.get("draws", 0)), int(axes["seed"]))
     res = run_comparison(identified, plant, profile, n_cycles=c["cycles"],
                          seed=int(axes["seed"]), sensor_cfg=sensors, variants=variants,
-                         warmup_s=c["warmup_s"])
+                         warmup_s=c["warmup_s"], cov_draws=draws)
     m, mr = res.metrics[ctl], res.metrics[ref]
     rms, rms_ref = float(m.rms_norm_deg[PLATFORM]), float(mr.rms_norm_deg[PLATFORM])
-    return {"rms_m2_deg": rms, "rms_m2_deg_reference": rms_ref,
-            "rms_ratio": rms / rms_ref if rms_ref > 0 else float("nan"),
-            "max_m2_deg": float(np.max(m.max_deg[PLATFORM])),
-            "reversal_m2_deg": float(np.nanmean(m.reversal_deg[PLATFORM])),
-            "tau_rms_max": float(np.max(m.tau_rms)),
-            "saturation_max": float(np.max(m.saturation_fraction)),
-            "mismatch_deg": float(np.max(res.mismatch["predicted_rms_deg"]))}
+    row = {"rms_m2_deg": rms, "rms_m2_deg_reference": rms_ref,
+           "rms_ratio": rms / rms_ref if rms_ref > 0 else float("nan"),
+           "max_m2_deg": float(np.max(m.max_deg[PLATFORM])),
+           "reversal_m2_deg": float(np.nanmean(m.reversal_deg[PLATFORM])),
+           "tau_rms_max": float(np.max(m.tau_rms)),
+           "saturation_max": float(np.max(m.saturation_fraction)),
+           "mismatch_deg": float(np.max(res.mismatch["predicted_rms_deg"]))}
+    if int(c.get("draws", 0)):
+        u = res.uncertainty
+        row.update(draw_columns(None if u is None else
+                                np.asarray(u.metrics.rms_norm_deg)[:, PLATFORM],
+                                None if u is None else np.asarray(u.failed), rms_ref,
+                                int(c["draws"]), why))
+    return row
+
+
+def _parameter_draws(fit, n: int, seed: int):
+    """(identified Params, draws or None, why not) for the compare stage.
+
+    The draws are those ``hipsim compare`` makes from the ``hipsim identify`` export of the
+    fit (:func:`ctrl.compare.draws.parameter_draws` of the record
+    :func:`ident.fit.export.fit_to_dict` gives, read back in memory): seed
+    ``fold_in(PRNGKey(seed), 1)``. The Params returned are the export's (bit-identical to
+    ``fit.params``). A fit that cannot be exported (NONPHYSICAL) has no draws: why says so.
+    """
+    if n == 0:
+        return fit.params, None, ""
+    from ctrl.compare.draws import parameter_draws
+    from ident.fit.export import fit_from_dict, fit_to_dict
+    from ident.model.params_io import ParamsFileError
+
+    try:
+        params, record = fit_from_dict(fit_to_dict(fit, created_utc="1970-01-01T00:00:00Z"))
+    except (ValueError, ParamsFileError) as err:
+        return fit.params, None, f"no draws: the fit cannot be exported ({err})"[:500]
+    draws, why = parameter_draws(record, n, seed, params=params)
+    return params, draws, why
+
+
+DRAW_QUANTILES = (2.5, 50.0, 97.5)
+"""[%] quantiles of the draw band kept in the row."""
+
+
+def draw_columns(rms_deg, failed, rms_reference: float, n: int, why: str = "") -> dict:
+    """The row's columns of the draw band of variant (b).
+
+    Args:
+        rms_deg: (S,) [deg] RMS tracking-error norm of platform m2 per draw, or None (no
+            draws were run: every number NaN, ``draw_note`` says why).
+        failed: (S,) bool, the draws whose closed loop went non-finite (left out).
+        rms_reference: [deg] the reference controller's RMS on the point's run.
+        n: draws asked for; why: the reason there are none.
+
+    Returns:
+        ``draw_n`` (asked), ``draw_failed``, ``draw_rms_m2_deg_pQ`` and ``draw_rms_ratio_pQ``
+        (the RMS over the reference's) for Q in :data:`DRAW_QUANTILES` (``p2_5``, ``p50``,
+        ``p97_5``; NaN when no draw finished), ``draw_note``.
+    """
+    out = {"draw_n": int(n), "draw_failed": int(n if failed is None else np.sum(failed)),
+           "draw_note": why}
+    ok = (np.asarray([], float) if rms_deg is None
+          else np.asarray(rms_deg, float)[~np.asarray(failed, bool)])
+    for q in DRAW_QUANTILES:
+        v = float(np.percentile(ok, q)) if ok.size else float("nan")
+        tag = f"p{q:g}".replace(".", "_")
+        out[f"draw_rms_m2_deg_{tag}"] = v
+        out[f"draw_rms_ratio_{tag}"] = v / rms_reference if rms_reference > 0 else float(
+            "nan")
+    return out
+
+
+def _rig_logs(settings, axes, seeds: list[int]) -> list:
+    """The logs of ``seeds`` (one configuration) from one vmapped closed-loop run.
+
+    The run is :func:`ctrl.rig.closed_loop.simulate_batch` over ``PRNGKey(seed)`` with what
+    :func:`ctrl.rig.generate.generate_log` does per seed around it (the workspace check, the
+    collection PD, chunks of one cycle, the divergence and workspace checks of the run, the
+    warm-up dropped). A lone seed is simulated in two lanes (itself twice): XLA compiles a
+    one-lane batch as a different program, while from two lanes on each lane's numbers do
+    not depend on the batch (measured for 2, 3, 4, 5 and 8 lanes), so a point's row does not
+    depend on which seeds share its task. The numbers differ from ``generate_log``'s by
+    rounding (``docs/sweep.md``).
+
+    Returns:
+        Per seed its :class:`ident.logs.runlog.RunLog`, or the ValueError of its checks.
+    """
+    import inspect
+
+    import jax
+    import jax.numpy as jnp
+
+    from ctrl.rig import generate as gen
+    from ctrl.rig.closed_loop import n_steps_of, simulate_batch, to_runlog
+    from ctrl.rig.true_rig import default_collector
+
+    g = settings["generate"]
+    rate, skip, cycles = g["rate_hz"], int(g["warmup_cycles"]), int(axes["cycles"])
+    profile, plant, sensors = _rig_setup(settings, axes)
+    chunk = n_steps_of(profile, 1, rate)
+    gen.check_profile_workspace(plant.params, profile, rate)
+    collector = default_collector(profile)
+    lanes = seeds if len(seeds) > 1 else seeds * 2
+    keys = jnp.stack([jax.random.PRNGKey(s) for s in lanes])
+    sim = jax.device_get(simulate_batch(plant, collector, profile, skip + cycles, keys,
+                                        sensors, control_rate_hz=rate, chunk_steps=chunk))
+    notes = inspect.signature(gen.generate_log).parameters["notes"].default
+    info = gen._info(collector)  # noqa: SLF001 (the same sidecar as generate_log's)
+    out = []
+    for i, seed in enumerate(seeds):
+        one = jax.tree.map(lambda x, i=i: x[i], sim)
+        try:
+            gen._check_run(one, plant, rate)  # noqa: SLF001 (generate_log's own checks)
+            out.append(to_runlog(one, profile, seed=int(seed), plant_cfg=plant,
+                                 sensor_cfg=sensors, controller_name=collector.name,
+                                 controller_info=info, skip_cycles=skip,
+                                 control_rate_hz=rate, notes=notes))
+        except ValueError as err:
+            out.append(err)
+    return out
+
+
+def _rig_batch(settings, points, task_index) -> list[dict]:
+    """The simulated rig, ``[generate] vmap``: the task's seeds in one vmapped run, then
+    the other stages per point. If the batched run itself fails, each point runs alone."""
+    t0 = time.perf_counter()
+    try:
+        logs = _rig_logs(settings, points[0]["axes"], [int(p["axes"]["seed"]) for p in points])
+    except Exception:  # the whole run: every point on its own path, with its own retries
+        return [_with_retries(settings, p, task_index) for p in points]
+    share = (time.perf_counter() - t0) / len(points)
+    return [_with_retries(settings, p, task_index, log=log, generate_s=share)
+            for p, log in zip(points, logs, strict=True)]
 
 
 def _exact_rows(prob, sigma, beta, std, crb) -> list[dict]:

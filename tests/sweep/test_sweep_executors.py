@@ -134,3 +134,63 @@ def test_a_killed_ray_worker_loses_and_duplicates_nothing(spec_file, reference, 
     again = run_sweep(spec_file, res.out, executor="ray", compile_cache=cache, **QUIET)
     assert again.n_run == 0 and again.n_skipped == 8
     assert_same_results(reference, again.table)
+
+
+def _where_task(driver_pid, marks, wait_for_workers):
+    """A pure-Python task: on a worker it leaves a mark; on the driver it waits for two marks
+    (the workers are up) or, with ``wait_for_workers`` False, returns at once while the
+    workers sleep 1 s per task."""
+    def task(settings, points, cache, index):  # pickled by value to the workers
+        import os
+        import pathlib
+        import time
+
+        m = pathlib.Path(marks)
+        if os.getpid() != driver_pid:
+            time.sleep(0.0 if wait_for_workers else 1.0)
+            (m / str(index)).write_text("")
+        elif wait_for_workers:
+            t0 = time.monotonic()
+            while len(list(m.iterdir())) < 2 and time.monotonic() - t0 < 60:
+                time.sleep(0.02)
+            time.sleep(0.3)  # the driver's loop sees the workers' rows
+        return [{"point": p["index"], "point_key": p["key"], "status": "ok", "error": "",
+                 "value": 1000.0 * p["axes"]["seed"] + p["axes"]["torque_noise"],
+                 "pid": os.getpid()} for p in points]
+    return task
+
+
+FAKE = """
+name = "driver"
+stages = ["generate", "identify"]
+[grid]
+seed = { range = [0, 8] }
+torque_noise = [0.01]
+[generate]
+source = "exact"
+"""
+
+
+@pytest.mark.parametrize("wait_for_workers", [True, False], ids=["workers-up", "workers-slow"])
+def test_driver_tasks_share_the_work_without_duplicates(ray_cluster, tmp_path,
+                                                        wait_for_workers):
+    """The driver runs tasks too (driver_tasks=True): every point once, the same values.
+
+    workers-up: the driver's first task ends once the workers have returned two, so it
+    takes no other and Ray runs the rest. workers-slow: the driver runs what Ray was not
+    given, then again what Ray was given; the Ray copies that finish later are dropped."""
+    from experiments.sweep.spec import parse_spec
+
+    spec = parse_spec(FAKE)
+    (tmp_path / "marks").mkdir()
+    fn = _where_task(os.getpid(), str(tmp_path / "marks"), wait_for_workers)
+    q = {**QUIET, "compile_cache": None, "task_fn": fn}
+    local = run_sweep(spec, tmp_path / "local", **{**q, "task_fn": _where_task(
+        os.getpid(), str(tmp_path), False)})
+    res = run_sweep(spec, tmp_path / "ray", executor="ray", driver_tasks=True, **q)
+    assert res.n_run == 8 and res.n_error == 0
+    assert res.table.column("point").to_pylist() == list(range(8))
+    assert res.table.column("value").to_pylist() == local.table.column("value").to_pylist()
+    on_driver = sum(p == os.getpid() for p in res.table.column("pid").to_pylist())
+    assert on_driver == (1 if wait_for_workers else 8)
+    assert len(list((tmp_path / "ray" / "parts").glob("p*.parquet"))) == 8

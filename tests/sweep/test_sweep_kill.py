@@ -1,8 +1,9 @@
 """A sweep killed with SIGKILL mid-way resumes with every finished row once and none lost.
 
 The driver's bookkeeping (one part per point, renamed into place; resume by point key) is
-what is under test, so the task is a deterministic pure-Python stand-in that sleeps: the
-subprocess is surely mid-sweep when it is killed. The real task function is killed on Ray
+what is under test, so the task is a deterministic pure-Python stand-in that sleeps in the
+subprocess (so that it is surely mid-sweep when it is killed) and not in the resumed and
+reference runs here. The real task function is killed on Ray
 in test_sweep_executors.py.
 """
 
@@ -33,10 +34,11 @@ batch = 2
 """
 
 TASK = """
+import os
 import time
 
 def task(settings, points, cache, index):
-    if index >= 2:
+    if index >= 2 and os.environ.get("SWEEP_KILL_TEST_SLEEP"):  # in the killed run only
         time.sleep(0.5)
     return [{"point": p["index"], "point_key": p["key"], "status": "ok", "error": "",
              "value": (p["axes"]["seed"] + 1) * p["axes"]["torque_noise"] / 3.0}
@@ -60,7 +62,8 @@ def test_sigkill_midway_then_resume(tmp_path):
                   report=False)
     """)
     proc = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE)
+                            stderr=subprocess.PIPE,
+                            env={**os.environ, "SWEEP_KILL_TEST_SLEEP": "1"})
     parts = out / "parts"
     t0 = time.monotonic()
     while len(list(parts.glob("p*.parquet"))) < 5:

@@ -56,3 +56,18 @@ def test_summary_and_plots_are_written(tmp_path):
     assert "point 7: boom" in text
     png = tmp_path / "plots" / "vs_torque_noise.png"
     assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_the_draw_band_is_averaged_and_tabulated(tmp_path):
+    rows = [{"point": i, "status": "ok", "error": "", "seed": i, "torque_noise": 0.01,
+             "rms_m2_deg": 0.002, "rms_ratio": 0.01 * (i + 1),
+             "draw_rms_ratio_p2_5": 0.008 + 0.002 * i, "draw_rms_ratio_p97_5": 0.02 + 0.01 * i}
+            for i in range(2)]
+    (st,) = configuration_stats(pa.Table.from_pylist(rows), ["torque_noise"])
+    assert st["rms_ratio"] == pytest.approx(0.015)
+    assert st["draw_rms_ratio_p2_5"] == pytest.approx(0.009)
+    assert st["draw_rms_ratio_p97_5"] == pytest.approx(0.025)
+    spec = parse_spec('name = "d"\n[grid]\nseed = [0, 1]\n[compare]\ndraws = 4\n')
+    text = write_report(spec, pa.Table.from_pylist(rows), tmp_path, wall_s=1.0, run_s=0.5,
+                        executor="local").read_text()
+    assert "ratio 2.5-97.5 %" in text and "| 0.015 | 0.009-0.025 | 2 |" in text

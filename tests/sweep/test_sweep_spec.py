@@ -26,6 +26,26 @@ source = "exact"
 """
 
 
+RIG = """
+name = "r"
+stages = ["generate", "identify", "compare"]
+[grid]
+seed = { range = [0, 3] }
+"""
+
+
+def test_new_options_at_their_default_leave_the_hash_alone():
+    """[generate] vmap and [compare] draws came later: unnamed or at their default, the
+    normalised spec (and so the hash of every older spec) is what it was."""
+    plain = parse_spec(RIG)
+    assert parse_spec(RIG + "[generate]\nvmap = false\n[compare]\ndraws = 0\n").hash == (
+        plain.hash)
+    assert "vmap" not in plain.generate and "draws" not in plain.compare
+    assert parse_spec(RIG + "[compare]\ndraws = 3\n").compare["draws"] == 3
+    vm = parse_spec(RIG + "[generate]\nvmap = true\n[run]\nbatch = 2\n")
+    assert vm.generate["vmap"] is True and vm.hash != plain.hash
+
+
 def _bad(text, *words):
     with pytest.raises(SpecError) as err:
         parse_spec(text, "spec.toml")
@@ -113,6 +133,15 @@ def test_several_grids_are_a_union_and_may_not_overlap():
     (BASE + "[run]\nbatch = 0\n", ("[run] batch", ">= 1")),
     (BASE + "[outputs]\nkeep = [\"logs\"]\n", ("[outputs] keep",)),
     ("stages = [\n", ("not valid TOML",)),
+    (BASE.replace('source = "exact"', 'source = "exact"\nvmap = true') + "[run]\nbatch = 2\n",
+     ("[generate] vmap", "only with source = 'rig'")),
+    (RIG + "[generate]\nvmap = true\n", ("[generate] vmap", "[run] batch >= 2")),
+    (RIG + "[generate]\nvmap = 1\n[run]\nbatch = 2\n", ("[generate] vmap", "true or false")),
+    (RIG + "[compare]\ndraws = -1\n", ("[compare] draws", ">= 0")),
+    (RIG + "[compare]\ndraws = 2.5\n", ("[compare] draws", "integer")),
+    (RIG + "[compare]\ndraws = 20000\n", ("[compare] draws", "<= 10000")),
+    (RIG.replace('"compare"]', ']').replace(', ]', ']') + "[compare]\ndraws = 5\n",
+     ("[compare] draws = 5", "needs the 'compare' stage")),
 ])
 def test_bad_specs_are_named(text, words):
     _bad(text, *words)
