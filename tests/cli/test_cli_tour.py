@@ -1,20 +1,25 @@
 """The README's CLI tour (section "The CLI") runs as written.
 
 Every line of the tour's ``bash`` block must parse with the real parser (the options it
-shows exist, with the values it gives), and one slow test runs every line, in order, in one
-folder and one process, as the README writes it, on a small log: ``--cycles 20`` becomes
-``--cycles 3`` (the only change to any line). What the tour takes from outside hipsim is
-made first, as a lab would have it: the checkout's ``experiments/configs`` (the pipeline
-line names it), a LabVIEW TDMS recording ``rig/walk.tdms`` with its channel map (written
-with nptdms from the tour's own ``data20`` log, in degrees, N mm and kN) and ``blocks/``,
-four one-cycle block logs of a simulated wear test for ``track``. The sweep line is the
-tour's trial run (``--max-points 2``) on a real local Ray cluster.
+shows exist, with the values it gives), and one slow test per line runs it as the README
+writes it, on a small log: ``--cycles 20`` becomes ``--cycles 3`` (the only change to any
+line), and checks what it wrote. The lines form independent chains: a line joins the chain
+of every line that writes or reads a folder it names (``data20`` -> ``id20`` ->
+``id20/params.json`` ...). Each chain runs in README order in a folder of its own, in one
+process, and each is a test class, so that xdist (``--dist loadscope`` schedules a class
+as a unit) spreads the chains over its workers; a line that needed another chain's output
+would fail there, and ``test_the_chains_run_every_line_once`` checks that no line is left
+out. What the tour takes from outside hipsim is made first, as a lab would have it: the
+checkout's ``experiments/configs`` (the pipeline line names it), a LabVIEW TDMS recording
+``rig/walk.tdms`` with its channel map (written with nptdms from the tour's own ``data20``
+log, in degrees, N mm and kN, so ``rig`` is in the ``data20`` chain) and ``blocks/``, four
+one-cycle block logs of a simulated wear test for ``track``. The sweep line is the tour's
+trial run (``--max-points 2``) on a real local Ray cluster.
 """
 
 import contextlib
 import io
 import json
-import math
 import os
 import re
 import shlex
@@ -22,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from inputlogs import tdms_mapping, write_tdms
 
 from experiments.cli import app
 
@@ -71,41 +77,14 @@ def _small(argv: list[str]) -> list[str]:
 
 
 def _write_labview_tdms(log, folder: Path) -> None:
-    """``folder/walk.tdms`` and ``folder/map.json``: ``log`` as a LabVIEW VI would record it.
-
-    Waveform channels (``wf_increment``, ``wf_start_time``) in the units a rig's VI uses:
-    screw angles in degrees, torques in N mm, load in kN, AHRS and set points in degrees.
-    """
-    from nptdms import ChannelObject, GroupObject, RootObject, TdmsWriter
-
+    """``folder/walk.tdms`` and ``folder/map.json``: ``log`` as a LabVIEW VI would record it
+    (waveform channels with their start time, in the units a rig's VI uses)."""
     folder.mkdir()
-    deg = 180.0 / math.pi
-    wf = {"wf_increment": 1.0 / log.sample_rate, "wf_start_offset": 0.0,
-          "wf_start_time": np.datetime64("2026-12-01T09:30:00")}
-    chans, ch = [], {}
-    for i in range(3):
-        chans += [ChannelObject("Data", f"Motor{i + 1}_Angle", log.theta[:, i] * deg, wf),
-                  ChannelObject("Data", f"Motor{i + 1}_Torque", log.tau[:, i] * 1e3, wf)]
-        ch[f"theta{i + 1}_rad"] = {"channel": f"Motor{i + 1}_Angle", "unit": "deg"}
-        ch[f"tau{i + 1}_Nm"] = {"channel": f"Motor{i + 1}_Torque", "scale": 0.001}
-    chans.append(ChannelObject("Data", "Load", log.load / 1e3, wf))
-    ch["load_N"] = {"channel": "Load", "unit": "kN"}
-    for j in range(2):
-        for k, a in enumerate(("fe", "aa", "ier")):
-            chans.append(ChannelObject("Data", f"AHRS{j + 1}_{a}",
-                                       log.attitude[:, j, k] * deg, wf))
-            ch[f"{a}{j + 1}_rad"] = {"channel": f"AHRS{j + 1}_{a}", "unit": "deg"}
-    for k, a in enumerate(("fe", "aa", "ier")):
-        chans.append(ChannelObject("Data", f"Ref_{a}", log.ref_q[:, k] * deg, wf))
-        ch[f"ref_{a}_rad"] = {"channel": f"Ref_{a}", "unit": "deg"}
-    chans.append(ChannelObject("Data", "Ref_Load", log.ref_load, wf))
-    ch["ref_load_N"] = {"channel": "Ref_Load"}
-    with TdmsWriter(folder / "walk.tdms") as w:
-        w.write_segment([RootObject({"operator": "tour"}), GroupObject("Data"), *chans])
-    (folder / "map.json").write_text(json.dumps({
-        "schema": "hipsim.tdms-map/1", "group": "Data", "channels": ch,
-        "profile": {"name": "iso14242-walking", "period_s": 1.0},
-        "torque_timing": "period", "load_timing": "instant", "notes": "tour"}))
+    start = np.datetime64("2026-12-01T09:30:00")
+    write_tdms(folder / "walk.tdms", log, operator="tour",
+               channel_props=lambda name: {"wf_start_time": start})
+    (folder / "map.json").write_text(json.dumps(
+        tdms_mapping(profile="iso14242-walking", period_s=1.0, notes="tour")))
 
 
 def _write_blocks(folder: Path) -> None:
@@ -204,26 +183,56 @@ def _check(argv: list[str], cwd: Path, out: str) -> None:
 
 
 RUN = [a for a in TOUR if a != ["--help"]]  # --help: test_every_tour_line_parses runs it
+MADE_FROM = {"rig": "data20"}  # what the tests write for a line, from which tour folder
 
 
-@pytest.fixture(scope="module")
-def tour(tmp_path_factory):
-    """Every tour line run in order in one folder: {line index: (exit status, stdout, err)}.
+def _chains(lines: list[list[str]]) -> list[tuple[set[str], list[int]]]:
+    """The independent chains of ``lines``: (the folders they name, their line indices).
+
+    A line names a folder by an ``--out`` value or by the first part of a path; lines that
+    name a common folder are in one chain, and so are the lines that name none (they only
+    print). An input the tests make joins the folder it is made from (``MADE_FROM``).
+    """
+    outs = {a[a.index("--out") + 1].rstrip("/") for a in lines if "--out" in a}
+    chains: list[tuple[set[str], list[int]]] = []
+    for i, argv in enumerate(lines):
+        f = {t.split("/")[0] for t in argv[1:]
+             if not t.startswith("-") and ("/" in t or t in outs)}
+        f |= {MADE_FROM[n] for n in f if n in MADE_FROM}
+        new = (f, [i])
+        for c in [c for c in chains if (c[0] & f) or not (c[0] or f)]:
+            chains.remove(c)
+            new = (new[0] | c[0], sorted(new[1] + c[1]))
+        chains.append(new)
+    return chains
+
+
+CHAINS = _chains(RUN)
+
+
+def chain(*folders: str | None) -> list[int]:
+    """The README-ordered lines of the chains naming ``folders`` (None: the printing one)."""
+    found = [c for c in CHAINS if any(f in c[0] if f else not c[0] for f in folders)]
+    assert len(found) == len(folders), f"no tour chain for each of {folders}"
+    return sorted(i for c in found for i in c[1])
+
+
+def _run_lines(cwd: Path, lines: list[int]) -> dict:
+    """``lines`` run in order in ``cwd``: {line index: (exit status, stdout, stderr)}.
 
     One process: the commands share their compiled programs, as a user's session would not
     (each ``hipsim`` call is a process), but what each writes is the same.
     """
-    pytest.importorskip("ray")
     from ident.logs.runlog import read_log
 
-    cwd = tmp_path_factory.mktemp("tour")
     (cwd / "experiments").mkdir()
     (cwd / "experiments" / "configs").symlink_to(ROOT / "experiments" / "configs")
     here = os.getcwd()
     os.chdir(cwd)
     done = {}
     try:
-        for i, argv in enumerate(RUN):
+        for i in lines:
+            argv = RUN[i]
             if argv[0] == "import-tdms":
                 _write_labview_tdms(read_log(cwd / "data20" / "log.csv"), cwd / "rig")
             if argv[0] == "track":
@@ -237,14 +246,70 @@ def tour(tmp_path_factory):
             done[i] = (rc, out.getvalue(), err.getvalue())
     finally:
         os.chdir(here)
-    return cwd, done
+    return done
 
 
-@pytest.mark.slow
+def pytest_generate_tests(metafunc):
+    if "line" in metafunc.fixturenames:  # a chain's lines, one test each
+        lines = chain(*metafunc.cls.FOLDERS)
+        metafunc.parametrize("line", lines, ids=[" ".join(RUN[i]) for i in lines])
+
+
+class _Chain:
+    """One chain of the tour, run in README order in a folder of its own (class fixture)."""
+
+    FOLDERS: tuple[str | None, ...] = ()
+    NEEDS: str | None = None  # a module the chain needs beyond hipsim's own
+
+    @pytest.fixture(scope="class")
+    def tour(self, tmp_path_factory):
+        if self.NEEDS:
+            pytest.importorskip(self.NEEDS)
+        cwd = tmp_path_factory.mktemp("tour")
+        return cwd, _run_lines(cwd, chain(*self.FOLDERS))
+
+    @pytest.mark.slow
+    def test_the_tour_line_runs_as_written(self, tour, line):
+        cwd, done = tour
+        rc, out, err = done[line]
+        assert rc == 0, (RUN[line], err[-3000:])
+        _check(_small(RUN[line]), cwd, out)
+
+
+class TestRepro(_Chain):
+    FOLDERS = (None, "out")
+
+
+class TestData20(_Chain):
+    """generate, identify (both models), export, compare (also --drift), import-tdms."""
+
+    FOLDERS = ("data20",)
+
+
+class TestLugre(_Chain):
+    FOLDERS = ("lugre20",)
+
+
+class TestPipeline(_Chain):
+    FOLDERS = ("run",)
+
+
+class TestDesignedExcitation(_Chain):
+    FOLDERS = ("exc",)
+
+
+class TestTrack(_Chain):
+    FOLDERS = ("track01",)
+
+
 @pytest.mark.filterwarnings("ignore:os.fork:RuntimeWarning")  # ray.init forks its helpers
-@pytest.mark.parametrize("i", range(len(RUN)), ids=[" ".join(a) for a in RUN])
-def test_the_tour_line_runs_as_written(tour, i):
-    cwd, done = tour
-    rc, out, err = done[i]
-    assert rc == 0, (RUN[i], err[-3000:])
-    _check(_small(RUN[i]), cwd, out)
+class TestSweep(_Chain):
+    FOLDERS = ("sweep01",)
+    NEEDS = "ray"
+
+
+def test_the_chains_run_every_line_once():
+    classes = [c for c in globals().values()
+               if isinstance(c, type) and issubclass(c, _Chain) and c is not _Chain]
+    assert sorted(i for c in classes for i in chain(*c.FOLDERS)) == list(range(len(RUN)))
+    assert len(CHAINS) >= 7  # the tour is not one chain (the classes spread over workers)

@@ -13,6 +13,7 @@ import shutil
 
 import numpy as np
 import pytest
+from inputlogs import tdms_mapping, write_tdms
 
 import ident.logs.runlog as logs
 from ident.logs.runlog import COLUMNS, LogFormatError, RunLog, make_meta, read_log, write_log
@@ -108,49 +109,6 @@ def test_read_by_name_or_sidecar(tmp_path, run):
 # -------------------------------------------------------------------------------- TDMS
 
 
-def _write_tdms(path, log: RunLog, waveform: bool):
-    from nptdms import ChannelObject, GroupObject, RootObject, TdmsWriter
-
-    wf = {"wf_increment": 1.0 / FS, "wf_start_offset": 0.0} if waveform else {}
-    deg = 180.0 / math.pi
-    chans = []
-    if not waveform:
-        chans.append(ChannelObject("Data", "Time", log.t))
-    for i in range(3):
-        chans.append(ChannelObject("Data", f"Motor{i + 1}_Angle_deg", log.theta[:, i] * deg, wf))
-        chans.append(ChannelObject("Data", f"Motor{i + 1}_Torque_Nmm", log.tau[:, i] * 1e3, wf))
-    chans.append(ChannelObject("Data", "Load_kN", log.load / 1e3, wf))
-    for j in range(2):
-        for k, a in enumerate(("FE", "AA", "IER")):
-            chans.append(ChannelObject("Data", f"AHRS{j + 1}_{a}_deg",
-                                       log.attitude[:, j, k] * deg, wf))
-    for k, a in enumerate(("FE", "AA", "IER")):
-        chans.append(ChannelObject("Setpoints", f"Ref_{a}", log.ref_q[:, k] * deg, wf))
-    chans.append(ChannelObject("Setpoints", "Ref_Load", log.ref_load, wf))
-    with TdmsWriter(path) as w:
-        w.write_segment([RootObject({"operator": "test"}), GroupObject("Data"),
-                         GroupObject("Setpoints"), *chans])
-
-
-def _mapping(waveform: bool) -> dict:
-    rad = math.pi / 180.0
-    ch = {} if waveform else {"t_s": {"channel": "Time"}}
-    for i in range(3):
-        ch[f"theta{i + 1}_rad"] = {"channel": f"Motor{i + 1}_Angle_deg", "unit": "deg"}
-        ch[f"tau{i + 1}_Nm"] = {"channel": f"Motor{i + 1}_Torque_Nmm", "scale": 0.001}
-    ch["load_N"] = {"channel": "Load_kN", "unit": "kN"}
-    for j in range(2):
-        for a in ("fe", "aa", "ier"):
-            ch[f"{a}{j + 1}_rad"] = {"channel": f"AHRS{j + 1}_{a.upper()}_deg", "scale": rad}
-    for a in ("fe", "aa", "ier"):
-        ch[f"ref_{a}_rad"] = {"group": "Setpoints", "channel": f"Ref_{a.upper()}",
-                              "unit": "deg"}
-    ch["ref_load_N"] = {"group": "Setpoints", "channel": "Ref_Load"}
-    return {"schema": "hipsim.tdms-map/1", "group": "Data", "channels": ch,
-            "profile": {"name": "sine_test", "period_s": 1.0}, "notes": "from LabVIEW",
-            "torque_timing": "period", "load_timing": "instant"}
-
-
 def _toml(m: dict) -> str:
     """Tiny TOML writer for the mapping (tomllib reads, the stdlib does not write)."""
     out = [f'schema = "{m["schema"]}"', f'group = "{m["group"]}"', f'notes = "{m["notes"]}"',
@@ -167,8 +125,8 @@ def _toml(m: dict) -> str:
 @pytest.mark.parametrize("kind", ["json", "toml", "dict"])
 def test_tdms_import(tmp_path, run, waveform, kind):
     tdms = tmp_path / "rig.tdms"
-    _write_tdms(tdms, run, waveform)
-    m = _mapping(waveform)
+    write_tdms(tdms, run, waveform)
+    m = tdms_mapping(waveform)
     if kind == "json":
         mapping = tmp_path / "map.json"
         mapping.write_text(json.dumps(m))
@@ -196,11 +154,11 @@ def test_tdms_timestamp_channel_and_waveform_spec(tmp_path, run):
     from nptdms import ChannelObject, TdmsWriter
 
     tdms = tmp_path / "ts.tdms"
-    _write_tdms(tdms, run, waveform=True)
+    write_tdms(tdms, run, waveform=True)
     stamps = np.datetime64("2026-03-01T10:00:00", "us") + np.arange(run.n_samples) * 1000
     with TdmsWriter(tdms, mode="a") as w:
         w.write_segment([ChannelObject("Data", "Timestamp", stamps)])
-    m = _mapping(True)
+    m = tdms_mapping(True)
     m["channels"]["t_s"] = {"channel": "Timestamp"}
     log = import_tdms(tdms, m)
     np.testing.assert_array_equal(log.t, run.t)  # integer-tick differences: exact
@@ -213,14 +171,14 @@ def test_tdms_timestamp_channel_and_waveform_spec(tmp_path, run):
 
 def test_tdms_missing_channel_named(tmp_path, run):
     tdms = tmp_path / "rig.tdms"
-    _write_tdms(tdms, run, waveform=False)
-    m = _mapping(False)
+    write_tdms(tdms, run, waveform=False)
+    m = tdms_mapping(False)
     m["channels"]["tau2_Nm"]["channel"] = "Motor2_Torque"
     with pytest.raises(LogFormatError, match="Motor2_Torque") as e:
         import_tdms(tdms, m)
     assert e.value.kind == "missing_channel" and e.value.column == "tau2_Nm"
     assert "Motor2_Torque_Nmm" in str(e.value)  # lists what is there
-    m = _mapping(False)
+    m = tdms_mapping(False)
     del m["channels"]["load_N"]
     with pytest.raises(LogFormatError, match="load_N") as e:
         import_tdms(tdms, m)
@@ -230,8 +188,8 @@ def test_tdms_missing_channel_named(tmp_path, run):
 def test_tdms_unscaled_degrees_rejected(tmp_path, run):
     """Forgetting the unit in the mapping is caught by the ordinary validation."""
     tdms = tmp_path / "rig.tdms"
-    _write_tdms(tdms, run, waveform=False)
-    m = _mapping(False)
+    write_tdms(tdms, run, waveform=False)
+    m = tdms_mapping(False)
     del m["channels"]["fe2_rad"]["scale"]
     with pytest.raises(LogFormatError, match="degrees") as e:
         import_tdms(tdms, m)

@@ -9,7 +9,8 @@ import json
 
 import numpy as np
 import pytest
-from test_logs import FS, _mapping, _write_tdms, make_run
+from inputlogs import tdms_mapping, write_tdms
+from test_logs import FS, make_run
 
 from ident.logs.runlog import make_meta, read_log, sidecar_path, write_log
 from ident.logs.tdms import import_tdms
@@ -25,7 +26,7 @@ def _tdms(tmp_path, run, props=None, extra_channels=()):
     from nptdms import ChannelObject, TdmsWriter
 
     path = tmp_path / "rig.tdms"
-    _write_tdms(path, run, waveform=True)
+    write_tdms(path, run, waveform=True)
     if props or extra_channels:
         with TdmsWriter(path, mode="a") as w:
             w.write_segment([*(ChannelObject("Data", n, d, p) for n, d, p in extra_channels)])
@@ -48,29 +49,18 @@ def test_timing_keys_must_be_stated_by_a_converter(tmp_path, run):
     with pytest.raises(LogFormatError, match="does not state \\['torque_timing'\\]") as ei:
         read_log(path)
     assert ei.value.kind == "sidecar_timing"
-    m = _mapping(True)
+    m = tdms_mapping(True)
     del m["load_timing"]
     with pytest.raises(LogFormatError, match="load_timing"):
         import_tdms(tmp_path / "none.tdms", m)
 
 
 def test_recorded_start_time_and_channel_properties_are_kept(tmp_path, run):
-    from nptdms import ChannelObject, GroupObject, RootObject, TdmsWriter
-
     start = np.datetime64("2026-03-01T10:00:00.250000", "us")
-    path = tmp_path / "rig.tdms"
-    _write_tdms(path, run, waveform=True)
-    # rewrite with wf_start_time and unit strings on every channel
-    from nptdms import TdmsFile
-
-    src = TdmsFile.read(path)
-    chans = [ChannelObject(g.name, c.name, c[:], {**c.properties, "wf_start_time": start,
-                                                  "unit_string": f"u_{c.name}"})
-             for g in src.groups() for c in g.channels()]
-    with TdmsWriter(path) as w:
-        w.write_segment([RootObject({"operator": "test"}), GroupObject("Data"),
-                         GroupObject("Setpoints"), *chans])
-    m = {**_mapping(True), "time_origin": "as_recorded"}
+    # wf_start_time and unit strings on every channel
+    path = write_tdms(tmp_path / "rig.tdms", run, waveform=True, channel_props=lambda name: {
+        "wf_start_time": start, "unit_string": f"u_{name}"})
+    m = {**tdms_mapping(True), "time_origin": "as_recorded"}
     log = import_tdms(path, m)
     epoch = (start - np.datetime64("1970-01-01T00:00:00", "us")) / np.timedelta64(1, "s")
     assert log.t[0] == epoch  # was 0.0: wf_start_time was ignored
@@ -93,7 +83,7 @@ def test_a_timestamp_channel_off_the_stated_rate_is_refused(tmp_path, run):
         np.int64)  # 1000.07 Hz in microsecond ticks
     with TdmsWriter(path, mode="a") as w:
         w.write_segment([ChannelObject("Data", "Timestamp", stamps)])
-    m = {**_mapping(True), "sample_rate_hz": 1000.0}
+    m = {**tdms_mapping(True), "sample_rate_hz": 1000.0}
     m["channels"]["t_s"] = {"channel": "Timestamp"}
     with pytest.raises(LogFormatError, match="1000.07") as ei:
         import_tdms(path, m)
@@ -107,18 +97,10 @@ def test_a_timestamp_channel_off_the_stated_rate_is_refused(tmp_path, run):
 
 
 def test_channels_at_different_rates_are_refused_by_name(tmp_path, run):
-    from nptdms import ChannelObject, GroupObject, RootObject, TdmsFile, TdmsWriter
-
-    path = tmp_path / "rig.tdms"
-    _write_tdms(path, run, waveform=True)
-    src = TdmsFile.read(path)
-    chans = [ChannelObject(g.name, c.name, c[:], {**c.properties, "wf_increment": 0.002}
-                           if c.name == "Load_kN" else c.properties)
-             for g in src.groups() for c in g.channels()]
-    with TdmsWriter(path) as w:
-        w.write_segment([RootObject({}), GroupObject("Data"), GroupObject("Setpoints"), *chans])
+    path = write_tdms(tmp_path / "rig.tdms", run, waveform=True, channel_props=lambda name: {
+        "wf_increment": 0.002} if name == "Load_kN" else {})
     with pytest.raises(LogFormatError, match="different rates.*'Load_kN'.*500 Hz") as ei:
-        import_tdms(path, _mapping(True))
+        import_tdms(path, tdms_mapping(True))
     assert ei.value.kind == "mixed_rates" and ei.value.column == "load_N"
 
 
@@ -127,7 +109,7 @@ def test_import_tdms_command_and_identify_of_a_tdms(tmp_path, run, capsys):
 
     path = _tdms(tmp_path, run)
     mp = tmp_path / "map.json"
-    mp.write_text(json.dumps(_mapping(True)))
+    mp.write_text(json.dumps(tdms_mapping(True)))
     out = tmp_path / "imported"
     assert main(["import-tdms", str(path), "--map", str(mp), "--out", str(out)]) == 0
     assert read_log(out / "log.csv") == import_tdms(path, mp)
