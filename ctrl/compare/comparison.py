@@ -8,7 +8,6 @@ programs.
 
 from __future__ import annotations
 
-import functools
 import math
 import time
 from collections.abc import Callable
@@ -34,6 +33,7 @@ from ctrl.rig.closed_loop import n_steps_of, sim_init, sim_run
 from ctrl.rig.parallel import batch_map
 from ctrl.rig.plant import PlantConfig, static_params
 from ctrl.rig.sensors import SensorConfig
+from ident.core.aot import exported_jit
 from ident.core.linalg3 import solve3
 from ident.model.dynamics import torque
 from ident.model.params import Params
@@ -124,7 +124,7 @@ def _rate(st: _Static) -> float:
     return 1.0 / st.design.dt
 
 
-@functools.partial(jax.jit, static_argnames="st")
+@exported_jit(static_argnames=("st",))
 def _variants_init(st, identified, lugre, plant, profile, key, sensors):
     c = sim_init(plant, _bank(st, identified, lugre, plant), profile, key, sensors, _rate(st))
     lanes = len(st.variants)
@@ -132,7 +132,7 @@ def _variants_init(st, identified, lugre, plant, profile, key, sensors):
     return c._replace(ctrl=C.select(c.ctrl, jnp.arange(lanes)))
 
 
-@functools.partial(jax.jit, static_argnames=("st", "n_steps"))
+@exported_jit(static_argnames=("st", "n_steps"))
 def _variants_chunk(st, identified, lugre, plant, profile, key, sensors, carry, k0, n_steps):
     bank = _bank(st, identified, lugre, plant)
     return batch_map(lambda c: sim_run(plant, bank, profile, key, sensors, c, k0, n_steps,
@@ -149,13 +149,13 @@ _AUGMENTED_FAMILY = {
 }
 
 
-@functools.partial(jax.jit, static_argnames="st")
+@exported_jit(static_argnames=("st",))
 def _lanes_init(st, lanes, plant, profile, key, sensors):
     return batch_map(lambda p: sim_init(plant, C.augmented_friction(p, st.design), profile,
                                         key, sensors, _rate(st)), lanes)
 
 
-@functools.partial(jax.jit, static_argnames=("st", "n_steps", "n_full"))
+@exported_jit(static_argnames=("st", "n_steps", "n_full"))
 def _lanes_chunk(st, lanes, plant, profile, key, sensors, carry, k0, n_steps, n_full):
     """The augmented PD of each lane's Params; the first ``n_full`` lanes (the variants) return
     their whole :class:`SimResult`, the others (the draws) only q and tau."""
@@ -204,7 +204,7 @@ def _check_draws(identified: Params, draws: Params) -> int:
 
 
 
-@jax.jit
+@exported_jit
 def _mismatch_arrays(identified, true_params, kp, q, qd, qdd, load):
     both = jax.tree.map(lambda a, b: jnp.stack([a, b]), true_params, identified)
     tau = jax.vmap(torque, in_axes=(0, None, None, None, None))(both, q, qd, qdd, load)

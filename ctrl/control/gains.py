@@ -17,6 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ctrl.control.estimators import AlphaBetaGains, alpha_beta_gains, alpha_beta_matrices
+from ident.core.aot import exported_jit
 from ident.core.linalg3 import inv3, matmul
 from ident.model.dynamics import torque_matrix
 from ident.model.params import Params
@@ -152,7 +153,7 @@ class GainDesign:
         return "\n".join(lines)
 
 
-@jax.jit
+@exported_jit
 def _reflected_inertia(params, q):
     return matmul(torque_matrix(params, q), inv3(screw_jacobian(params, q)))
 

@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ctrl.rig.types import Controller, Measurement, Reference
+from ident.core.aot import exported_jit
 from ident.core.linalg3 import inv3, matmul
 from ident.model.dynamics import mass_matrix
 from ident.model.leg_kinematics import jacobian_q
@@ -49,6 +50,9 @@ def reflected_inertia(params: Params, q):
     return jnp.diagonal(Mt, axis1=-2, axis2=-1)
 
 
+_reflected_inertia_jit = exported_jit(reflected_inertia)
+
+
 def collect_gains(params: Params, profile: Profile, bandwidth_hz: float = 20.0,
                   damping: float = 0.9, n_samples: int = 100):
     """PD gains per screw from the mean reflected inertia over one cycle (host function).
@@ -67,7 +71,7 @@ def collect_gains(params: Params, profile: Profile, bandwidth_hz: float = 20.0,
         raise ValueError(f"collect_gains: bandwidth_hz and damping must be > 0, got "
                          f"{bandwidth_hz}, {damping}")
     q, _, _ = profile.angles(profile.sample(n_samples))
-    inertia = np.asarray(jax.jit(reflected_inertia)(params, q)).mean(axis=0)
+    inertia = np.asarray(_reflected_inertia_jit(params, q)).mean(axis=0)
     w = 2 * np.pi * bandwidth_hz
     return inertia * w**2, 2 * damping * inertia * w
 

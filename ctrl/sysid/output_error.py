@@ -52,6 +52,7 @@ from jax import lax
 
 from ctrl.rig.collect import CollectState, collect_pd_step
 from ctrl.rig.plant import PlantConfig, plant_integrate
+from ident.core.aot import exported_jit
 from ident.fit.codes import IdentCode
 from ident.model.params import FIELD_DOCS, Params
 from ident.model.transmission import screw_state, screw_states
@@ -376,7 +377,7 @@ def reversal_windows(screw_speed, fs: float, pre_s: float = 0.02,
     return np.asarray(starts, dtype=np.int64), np.asarray(lengths, dtype=np.int64)
 
 
-@jax.jit
+@exported_jit
 def _replay(kp, kd, alpha, dt, theta, th_ref, thd_ref):
     """The collection PD over a logged run: commands u (N, 3) and the PD state before each
     sample, (theta_prev (N, 3), vel (N, 3))."""
@@ -652,12 +653,12 @@ def _info_key(info: CollectorInfo):
     return key
 
 
-@partial(jax.jit, static_argnames=("struct", "info_key"))
+@exported_jit(static_argnames=("struct", "info_key"))
 def _res(struct, info_key, u, a):
     return _residual(struct, _INFO[info_key], u, a)
 
 
-@partial(jax.jit, static_argnames=("struct", "info_key"))
+@exported_jit(static_argnames=("struct", "info_key"))
 def _res_jac_exact(struct, info_key, u, a):
     """Residual (R,) and its exact Jacobian (R, K): forward mode straight through the scan
     (``jax.jacfwd``: the K tangents travel with the rollout). ``jax.linearize``, which
@@ -677,7 +678,7 @@ FD_STEP = 1e-6
 """Forward-difference step in the log variables (a relative step of 1e-6 in each value)."""
 
 
-@partial(jax.jit, static_argnames=("struct", "info_key"))
+@exported_jit(static_argnames=("struct", "info_key"))
 def _res_jac_fd(struct, info_key, u, a):
     """Residual and a forward-difference Jacobian (the MuJoCo sysid / BIRDy way): K + 1
     rollouts, vmapped."""
@@ -1010,7 +1011,7 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
                  n_windows=data.n_windows, elapsed_s=time.perf_counter() - t0)
 
 
-@partial(jax.jit, static_argnames=("law", "substeps", "info_key"))
+@exported_jit(static_argnames=("law", "substeps", "info_key"))
 def _rollout_jit(law, substeps, info_key, params, plant, data):
     struct = OEStructure("rollout", law, ("screw_width",), substeps)
     return rollout(struct, params, plant, _INFO[info_key], data)

@@ -11,11 +11,15 @@ values of the static ones) it traces the function once, serialises it with
 that file (milliseconds) instead of tracing. The compiled program then comes out of the
 persistent cache as before.
 
-Safety: a file is keyed by a digest of the function's name, its signature, the JAX and
+Safety: a file is keyed by a digest of the function's name, its signature (the argument
+tree, shapes and dtypes, and the static values, pickled: exact to the bit), the JAX and
 jaxlib versions, the float64 setting and the source of every ``ident`` and ``ctrl`` module
 (any code change makes new files). Inside another trace (a tracer among the arguments),
 with the compile cache off, or with ``HIPSIM_EXPORT=off``, the call is the plain
-``jax.jit`` of the function. A file that cannot be read is traced again and rewritten.
+``jax.jit`` of the function; so is a program that ``jax.export`` refuses (one holding a
+custom call without a compatibility guarantee, such as LAPACK's ormqr, or a host callback,
+such as lineax's checks inside optimistix), and a marker file says so to later processes.
+A file that cannot be read is traced again and rewritten.
 The exported program is the same jaxpr as the jitted one; the tests check that the
 results are identical bit for bit.
 """
@@ -74,15 +78,24 @@ def export_dir() -> Path | None:
 
 
 def _spec(leaf):
-    a = np.asarray(leaf) if not isinstance(leaf, jax.Array) else leaf
-    return tuple(a.shape), str(a.dtype)
+    """(shape, dtype, weak) of an argument leaf: a Python scalar is weakly typed, as under
+    ``jax.jit``, so that the exported program promotes it as the jitted one does."""
+    if isinstance(leaf, bool | int | float | complex):
+        return (), str(jax.numpy.asarray(leaf).dtype), True
+    if isinstance(leaf, jax.Array):
+        return tuple(leaf.shape), str(leaf.dtype), bool(getattr(leaf, "weak_type", False))
+    a = np.asarray(leaf)
+    return tuple(a.shape), str(a.dtype), False
 
 
 def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = ()):
     """``jax.jit(fn, static_argnames=...)``, with the traced program kept on disk.
 
-    Use as a decorator on a pure function of arrays and pytrees of arrays (``Params``
-    included) whose static arguments are hashable values with a stable ``repr``. Keyword
+    Use as a decorator on a module-level pure function of arrays and pytrees of arrays
+    (``Params`` included) whose static arguments are hashable and picklable (a lambda, a
+    nested function, or a static or pytree node that does not pickle is only jitted). The
+    file's key holds the pickled signature, so two statics that differ in any bit are two
+    programs. Keyword
     arguments are bound to their positions first, so a call by keyword and one by position
     share a program.
     """
@@ -90,6 +103,9 @@ def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = ()):
         return functools.partial(exported_jit, static_argnames=static_argnames)
     jitted = jax.jit(fn, static_argnames=static_argnames)
     sig = inspect.signature(fn)
+    if any(p.kind in (p.VAR_POSITIONAL, p.VAR_KEYWORD, p.POSITIONAL_ONLY)
+           for p in sig.parameters.values()):
+        return jitted  # called by keyword below: such a signature stays a plain jit
     names = list(sig.parameters)
     static = set(static_argnames)
     memo: dict = {}
@@ -99,39 +115,52 @@ def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = ()):
     @functools.wraps(fn)
     def call(*args, **kwargs):
         folder = export_dir()
-        bound = sig.bind(*args, **kwargs)
-        bound.apply_defaults()
-        values = bound.arguments
-        dyn = [values[n] for n in names if n not in static]
-        stat = tuple((n, values[n]) for n in names if n in static)
+        values = sig.bind(*args, **kwargs).arguments  # defaults left to the function
+        passed = tuple(n for n in names if n in values)
+        dyn = [values[n] for n in passed if n not in static]
+        stat = tuple((n, values[n]) for n in passed if n in static)
         leaves, treedef = jax.tree_util.tree_flatten(dyn)
         if folder is None or any(isinstance(v, jax.core.Tracer) for v in leaves):
             return jitted(*args, **kwargs)
         specs = tuple(_spec(v) for v in leaves)
-        key = (treedef, specs, stat)
+        key = (passed, treedef, specs, stat)
         with lock:
             prog = memo.get(key)
             if prog is None:
-                prog = _load_or_export(folder, qual, fn, names, static, stat, treedef, specs,
-                                       leaves)
+                # the signature by value (pickle: exact floats and arrays, functions by
+                # their qualified name); what does not pickle (a lambda, a local function)
+                # and a lambda or nested function itself, which is not one name per
+                # program, are kept in memory only, as jax.jit does
+                try:
+                    sig_bytes = pickle.dumps((passed, treedef, specs, stat), protocol=4)
+                except Exception:  # noqa: BLE001  (pickle raises several kinds)
+                    sig_bytes = None
+                prog = None if (sig_bytes is None or "<" in qual) else _load_or_export(
+                    folder, sig_bytes, qual, fn, passed, static, stat, treedef, specs)
                 memo[key] = prog
+        if prog is None:
+            return jitted(*args, **kwargs)
         run, out_tree = prog
-        arrays = [jax.numpy.asarray(v, dtype=d) for v, (_, d) in zip(leaves, specs,
-                                                                     strict=True)]
-        return jax.tree_util.tree_unflatten(out_tree, run(*arrays))
+        return jax.tree_util.tree_unflatten(out_tree, run(*leaves))
 
     call.jitted = jitted
+    # programs made so far (the tests' "no recompilation" checks): one per signature kept
+    # here, plus those the plain jit made
+    call._cache_size = lambda: sum(v is not None for v in memo.values()) + jitted._cache_size()
     return call
 
 
-def _load_or_export(folder: Path, qual, fn, names, static, stat, treedef, specs, leaves):
+def _load_or_export(folder: Path, sig_bytes, qual, fn, names, static, stat, treedef, specs):
     h = hashlib.sha256()
     h.update(source_digest().encode())
-    h.update(f"{qual}|{treedef}|{specs}|{stat!r}".encode())
+    h.update(qual.encode())
+    h.update(sig_bytes)
     path = folder / f"{qual.rsplit('.', 1)[-1].strip('_')}-{h.hexdigest()[:32]}.bin"
     if path.is_file():
         try:
             blob = pickle.loads(path.read_bytes())
+            if blob.get("refused"):
+                return None  # an earlier process found it cannot be exported
             exp = jax.export.deserialize(bytearray(blob["exported"]))
             return jax.jit(exp.call), blob["out_tree"]
         except Exception:  # noqa: BLE001  (a damaged or foreign file: trace again)
@@ -148,18 +177,26 @@ def _load_or_export(folder: Path, qual, fn, names, static, stat, treedef, specs,
         out_tree.append(o_tree)
         return o_leaves
 
-    shapes = [jax.ShapeDtypeStruct(s, d) for s, d in specs]
-    exp = jax.export.export(jax.jit(flat))(*shapes)
+    shapes = [jax.ShapeDtypeStruct(s, d, weak_type=w) for s, d, w in specs]
     try:
+        exp = jax.export.export(jax.jit(flat))(*shapes)
         blob = bytes(exp.serialize())
     except ImportError:  # jax's serialiser needs flatbuffers (a dependency): without it,
-        return jax.jit(exp.call), out_tree[0]  # the program is kept for this process only
+        return None  # a plain jit
+    except (ValueError, NotImplementedError, TypeError) as err:
+        # a custom call without a compatibility guarantee (LAPACK's ormqr), a host callback
+        # (lineax's checks): a plain jit, and later processes do not try again
+        _write(folder, path, {"refused": f"{type(err).__name__}: {str(err)[:200]}"})
+        return None
+    _write(folder, path, {"exported": blob, "out_tree": out_tree[0]})
+    return jax.jit(exp.call), out_tree[0]
+
+
+def _write(folder: Path, path: Path, record: dict) -> None:
     try:
         from ident.core.atomic import atomic_write_bytes
 
         folder.mkdir(parents=True, exist_ok=True)
-        atomic_write_bytes(path, pickle.dumps({"exported": blob, "out_tree": out_tree[0]}),
-                           overwrite=True)
+        atomic_write_bytes(path, pickle.dumps(record), overwrite=True)
     except OSError:  # a read-only cache: run without keeping it
         pass
-    return jax.jit(exp.call), out_tree[0]

@@ -34,12 +34,11 @@ References:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import partial
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ident.core.aot import exported_jit
 from ident.core.chunks import padded_chunks
 from ident.model.params import Params
 from ident.model.regressor import (
@@ -195,7 +194,7 @@ class IdentifiabilityReport:
         return "\n".join(lines)
 
 
-@partial(jax.jit, static_argnames=("block",))
+@exported_jit(static_argnames=("block",))
 def screw_r_factors(Y, y, scales, block: int = TSQR_BLOCK):
     """Per-screw R factors (3, P + 1, P + 1) of [Y_i * scales | y_i] by tall-skinny QR.
 
@@ -214,7 +213,7 @@ def screw_r_factors(Y, y, scales, block: int = TSQR_BLOCK):
     return jnp.linalg.qr(Rb.reshape(3, nb * k, p + 1), mode="r")[:, : p + 1, :]
 
 
-@partial(jax.jit, static_argnames="block")
+@exported_jit(static_argnames=("block",))
 def _tsqr_blocks(Y, y, scales, block):
     """[Y_i * scales | y_i] as (3, nb, block, P + 1) zero-padded row blocks, in one pass."""
     n, _, p = Y.shape
@@ -307,13 +306,13 @@ def _regressor_r_update(params, spec, R, q, qd, qdd, load, tau, valid, scales):
     return Y, tau0, _r_update_valid(R, Y, tau, tau0, valid, scales)
 
 
-@jax.jit
+@exported_jit
 def _r_update_valid(R, Y, tau, tau0, valid, scales):
     v = valid[:, None]
     return _r_update(R, Y * v[..., None], (tau - tau0) * v, scales)
 
 
-@jax.jit
+@exported_jit
 def _r_update(R, Yc, yc, scales):
     p1 = R.shape[-1]
     Rb = jnp.linalg.qr(_tsqr_blocks(Yc, yc, scales, TSQR_BLOCK), mode="r")  # (3, nb, p1, p1)

@@ -18,6 +18,7 @@ import numpy as np
 import optax
 import optimistix as optx
 
+from ident.core.aot import exported_jit
 from ident.fit.codes import IdentCode
 from ident.model.dynamics import torque
 from ident.model.regressor import (
@@ -258,7 +259,7 @@ class MoreLevenbergMarquardt(optx.AbstractGaussNewton):
     verbose: Callable = _quiet
 
 
-@partial(jax.jit, static_argnames=("struct", "max_steps"))
+@exported_jit(static_argnames=("struct", "max_steps"))
 def _lm_jit(struct, u0, prob, rtol, atol, max_steps):
     solver = MoreLevenbergMarquardt(rtol=rtol, atol=atol)
     sol = optx.least_squares(lambda u, a: residual(struct, u, a), solver, u0, args=prob,
@@ -312,7 +313,7 @@ class _AdamState(NamedTuple):
     code: jax.Array
 
 
-@partial(jax.jit, static_argnames=("struct",))
+@exported_jit(static_argnames=("struct",))
 def _adam_jit(struct, u0, prob, hyper):
     """Adam with step size lr * 0.5^(k / half_life) (floor 1e-3 lr); hyper-parameters traced
     (one compiled loop per structure). ``hyper`` = (lr, max_steps, tol, window, gtol,
@@ -396,7 +397,7 @@ def fit_adam(struct: Structure, u0, prob: NLProblem, learning_rate: float = 0.02
                              int(k), float(loss), hist)
 
 
-@partial(jax.jit, static_argnames=("struct",))
+@exported_jit(static_argnames=("struct",))
 def _nl_jacobian(struct, theta, nl, prob):
     """Weighted data residual (3N,) and its Jacobian (3N, Q) wrt nl, through the dynamics."""
     direct = Structure(struct.spec, struct.base, struct.dependent, "direct", struct.has_prior)

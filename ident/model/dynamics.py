@@ -13,6 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ident.core.aot import exported_jit
 from ident.core.linalg3 import broadcast_constants, det3, fuse_outputs, matmul, solve3, tcross, tdot
 from ident.model.leg_kinematics import component_kinematics
 from ident.model.params import Params
@@ -251,8 +252,8 @@ def forward_dynamics_core(params: Params, q, qd, tau, load):
     return solve3(torque_matrix(params, q), tau - bias_torque(params, q, qd, load))
 
 
-_id_jit = jax.jit(inverse_dynamics_core)
-_fd_jit = jax.jit(forward_dynamics_core)
+_id_jit = exported_jit(inverse_dynamics_core)
+_fd_jit = exported_jit(forward_dynamics_core)
 
 
 class _PoseMargins(NamedTuple):

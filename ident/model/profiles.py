@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ident.core.aot import exported_jit
 from ident.core.errors import HipsimInputError
 from ident.model.data import dataset_path
 
@@ -137,8 +138,8 @@ def _load(profile: Profile, t):
     return jnp.interp(phase, xp, fp)
 
 
-_angles_rows = jax.jit(_angles)
-_load_rows = jax.jit(_load)
+_angles_rows = exported_jit(_angles)
+_load_rows = exported_jit(_load)
 
 
 def _on_host(profile: Profile, t) -> bool:

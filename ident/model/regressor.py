@@ -43,6 +43,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ident.core.aot import exported_jit
 from ident.core.chunks import CHUNK, map_chunks
 from ident.model.dynamics import torque
 from ident.model.params import FIELD_DOCS, Params
@@ -400,7 +401,7 @@ def coordinate_scales(spec: IdentSpec, nominal: Params, which: str = "linear") -
     return np.asarray(out, dtype=np.float64)
 
 
-@partial(jax.jit, static_argnames=("spec",))
+@exported_jit(static_argnames=("spec",))
 def regressor(params: Params, spec: IdentSpec, q, qd, qdd, load):
     """Torque regressor Y = d tau / d theta and offset tau0, by autodiff of the dynamics.
 
@@ -469,4 +470,4 @@ def predict_torque(params: Params, q, qd, qdd, load):
     return _torque_jit(params, q, qd, qdd, load)
 
 
-_torque_jit = jax.jit(torque)
+_torque_jit = exported_jit(torque)

@@ -99,3 +99,43 @@ def test_the_forward_kinematics_program_is_the_jitted_one(cache):
         assert np.array_equal(np.asarray(a), np.asarray(b))
     assert np.abs(np.asarray(got.q) - q).max() < 1e-12
     assert len(list(cache.iterdir())) == 1
+
+
+def _add(x, k):
+    return x + k
+
+
+def _shift(x, k, how):
+    return how(x + k)
+
+
+def test_python_scalars_promote_as_under_jit_and_unnamed_programs_stay_in_memory(cache):
+    f = aot.exported_jit(_add)
+    x = jnp.arange(3, dtype=jnp.int32)
+    assert f(x, 2).dtype == jax.jit(_add)(x, 2).dtype == jnp.int32
+    assert np.array_equal(f(x, 2), x + 2) and len(list(cache.iterdir())) == 1
+    g = aot.exported_jit(_shift, static_argnames=("how",))
+    assert np.array_equal(g(x, 1, how=lambda v: -v), -(x + 1))  # a lambda as a static:
+    assert len(list(cache.iterdir())) == 1  # its repr holds an address, not kept on disk
+    for h in (aot.exported_jit(lambda v: v + 1), aot.exported_jit(lambda v: v - 1)):
+        h(x)  # two lambdas of one signature: one name, so neither is kept
+    assert len(list(cache.iterdir())) == 1
+
+
+def _qr_solve(a, b):
+    import lineax as lx  # its QR solve carries a host callback (its checks): not exportable
+
+    return lx.linear_solve(lx.MatrixLinearOperator(a), b, solver=lx.QR()).value
+
+
+def test_a_program_jax_export_refuses_stays_a_plain_jit_and_is_not_tried_again(cache):
+    f = aot.exported_jit(_qr_solve)
+    a = np.random.default_rng(0).normal(size=(6, 3))
+    b = a @ np.array([1.0, -2.0, 0.5])
+    assert np.allclose(f(a, b), [1.0, -2.0, 0.5])
+    (marker,) = cache.iterdir()
+    import pickle
+
+    assert "refused" in pickle.loads(marker.read_bytes())
+    g = aot.exported_jit(_qr_solve)  # another process's view: the marker is read, no export
+    assert np.array_equal(g(a, b), f.jitted(a, b))
