@@ -9,9 +9,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
-import control
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -23,6 +22,9 @@ from ident.model.dynamics import torque_matrix
 from ident.model.params import Params
 from ident.model.profiles import Profile
 from ident.model.transmission import screw_jacobian
+
+if TYPE_CHECKING:  # python-control is imported where it is used (seconds to import)
+    import control
 
 
 class JointGains(NamedTuple):
@@ -181,10 +183,12 @@ def target_poles(bandwidth_hz: float, damping: float) -> np.ndarray:
 
 def continuous_loop(m: float, kp: float, kd: float) -> control.TransferFunction:
     """Continuous loop C(s) P(s) = (K_d s + K_p) / (m s^2)."""
+    import control  # python-control (it loads scipy.signal) takes seconds: imported on use
     return control.tf([kd, kp], [m, 0.0, 0.0])
 
 
 def _rate_filter_tf(est: AlphaBetaGains) -> control.TransferFunction:
+    import control
     F, G, C, D = alpha_beta_matrices(est)
     return control.tf(control.ss(F, G, C, D, est.dt))
 
@@ -192,6 +196,7 @@ def _rate_filter_tf(est: AlphaBetaGains) -> control.TransferFunction:
 def discrete_loop(m: float, kp: float, kd: float, est: AlphaBetaGains,
                   delay_samples: int) -> control.TransferFunction:
     """Sampled loop L(z) = (K_p + K_d H_v(z)) P_d(z) z^-d, P_d the ZOH model of 1/(m s^2)."""
+    import control
     dt = est.dt
     plant = control.c2d(control.tf([1.0], [m, 0.0, 0.0]), dt, "zoh")
     delay = control.tf([1.0], [1.0] + [0.0] * delay_samples, dt)
@@ -274,6 +279,8 @@ def design_gains(params: Params, q0=None, bandwidth_hz: float = 20.0, damping: f
     Raises:
         ValueError: arguments out of range.
     """
+    import control
+
     _check_design_args(bandwidth_hz, damping, dt, delay_samples)
     delay_samples = int(delay_samples)
     q0 = np.zeros(3) if q0 is None else np.asarray(q0, dtype=float)

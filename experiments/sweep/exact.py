@@ -99,14 +99,20 @@ def noisy_torque(prob: Problem, sigma: float, seeds, gain_error: float = 0.0) ->
     tau_s = (1 + gain_error g_s) tau + sigma e_s, e_s iid N(0, 1) per sample and screw,
     g_s (3,) iid N(0, 1) per motor.
     """
-    tau = jnp.asarray(prob.data.tau)
+    return _noisy_torque(jnp.asarray(prob.data.tau), sigma, jnp.asarray(seeds), gain_error)
+
+
+@jax.jit
+def _noisy_torque(tau, sigma, seeds, gain_error):
+    """:func:`noisy_torque` as one program (op by op, vmap dispatches each primitive: 13 ms
+    a call, about half of an exact point's cost)."""
 
     def one(s):
         k1, k2 = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(0), s))
         g = gain_error * jax.random.normal(k2, (3,))
         return (1.0 + g) * tau + sigma * jax.random.normal(k1, tau.shape)
 
-    return jax.vmap(one)(jnp.asarray(seeds))
+    return jax.vmap(one)(seeds)
 
 
 @jax.jit

@@ -69,21 +69,38 @@ def source_digest() -> str:
 
 def export_dir() -> Path | None:
     """``<compile cache>/export`` or None when the compile cache or export is off."""
-    if os.environ.get(ENV_EXPORT, "").strip().lower() in _OFF:
-        return None
-    from ident.core.runtime import compile_cache_dir
+    key = (os.environ.get(ENV_EXPORT), os.environ.get("HIPSIM_COMPILE_CACHE"),
+           os.environ.get("XDG_CACHE_HOME"), os.environ.get("HOME"))
+    got = _export_dirs.get(key, _UNSET)
+    if got is _UNSET:  # once per setting (every call asks: 0.25 ms a time otherwise)
+        if (key[0] or "").strip().lower() in _OFF:
+            got = None
+        else:
+            from ident.core.runtime import compile_cache_dir
 
-    d = compile_cache_dir()
-    return None if d is None else d / "export"
+            d = compile_cache_dir()
+            got = None if d is None else d / "export"
+        _export_dirs[key] = got
+    return got
+
+
+_UNSET = object()
+_export_dirs: dict = {}
+_SCALAR = {}  # Python scalar type -> its dtype under jax.jit (x64 decides int and float)
 
 
 def _spec(leaf):
     """(shape, dtype, weak) of an argument leaf: a Python scalar is weakly typed, as under
     ``jax.jit``, so that the exported program promotes it as the jitted one does."""
-    if isinstance(leaf, bool | int | float | complex):
-        return (), str(jax.numpy.asarray(leaf).dtype), True
-    if isinstance(leaf, jax.Array):
-        return tuple(leaf.shape), str(leaf.dtype), bool(getattr(leaf, "weak_type", False))
+    t = type(leaf)
+    if t in (bool, int, float, complex):
+        dt = _SCALAR.get((t, jax.config.jax_enable_x64))
+        if dt is None:
+            dt = _SCALAR[(t, jax.config.jax_enable_x64)] = str(jax.numpy.asarray(t(0)).dtype)
+        return (), dt, True
+    shape, dtype = getattr(leaf, "shape", None), getattr(leaf, "dtype", None)
+    if shape is not None and dtype is not None:  # numpy and JAX arrays, without a copy
+        return tuple(shape), str(dtype), bool(getattr(leaf, "weak_type", False))
     a = np.asarray(leaf)
     return tuple(a.shape), str(a.dtype), False
 
