@@ -57,6 +57,22 @@ def test_pipeline_writes_the_whole_run(run_dir):
     assert not list(run_dir.parent.glob(".run.*"))  # no temporary directory left behind
 
 
+def _close(a, b, where: str) -> None:
+    """``a`` equals ``b`` except floats within 1e-13 relative (a few ulp)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        assert a.keys() == b.keys(), where
+        for k in a:
+            _close(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, list) and isinstance(b, list):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            _close(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) and isinstance(b, float):
+        assert abs(a - b) <= 1e-13 * max(abs(a), abs(b)), (where, a, b)
+    else:
+        assert a == b, (where, a, b)
+
+
 @pytest.mark.slow
 def test_pipeline_log_is_the_generate_log(run_dir):
     """The generate stage gives what ``hipsim generate`` gives with the same options: the
@@ -72,7 +88,12 @@ def test_pipeline_log_is_the_generate_log(run_dir):
     # the shipped file may name the default true rig by an older module path
     assert ours.pop("true_params_source").endswith("true_rig.default_true_params()")
     theirs.pop("true_params_source")
-    assert ours == theirs
+    if ours != theirs:
+        # the gains are reflected inertias computed by XLA, whose CPU code depends on the
+        # host's vector instructions: on the AVX-512 machine of 2026-12-23 (every commit,
+        # the dataset's own included) they differ from the shipped ones by 1 ulp (1.6-3.2e-16
+        # relative), so a float may differ by a few ulp, nothing else
+        _close(ours, theirs, "config")
     if (run_dir / "data/log.csv").read_bytes() == (shipped / "log.csv").read_bytes():
         return  # bit-identical (same platform and XLA build)
     a, b = read_log(shipped / "log.csv"), read_log(run_dir / "data/log.csv")
