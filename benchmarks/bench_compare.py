@@ -88,10 +88,10 @@ def main(argv=None):
           f"warm-up each ({(n_var + args.samples) * (args.cycles * profile.period + 0.2):.0f} "
           f"s simulated); gain design {t_design:.2f} s (first call)")
 
-    def comparison():
+    def comparison(concurrent=True):
         return X.run_comparison(identified, plant, profile, n_cycles=args.cycles,
                                 seed=args.seed, design=design, sensor_cfg=sensors,
-                                cov_draws=draws)
+                                cov_draws=draws, concurrent=concurrent)
 
     r1, t1 = _timed(comparison)
     r2, t2 = _timed(comparison)
@@ -106,6 +106,15 @@ def main(argv=None):
           f"({'met' if t2 < TARGET_S else 'MISSED'})")
     for s in X.headline(r2)["sentences"]:
         print("  " + s)
+    # baseline: the bank and the lanes one after the other (the programs are compiled)
+    t_seq = min(_timed(lambda: comparison(concurrent=False))[1] for _ in range(2))
+    t_con = min(t2, _timed(comparison)[1])
+    r3 = comparison(concurrent=False)
+    for v in r1.variants:
+        np.testing.assert_array_equal(r3.metrics[v].rms_deg, r2.metrics[v].rms_deg)
+    np.testing.assert_array_equal(r3.uncertainty.metrics.rms_deg, r2.uncertainty.metrics.rms_deg)
+    print(f"bank and lanes one after the other {t_seq:.2f} s, at once (two threads) "
+          f"{t_con:.2f} s: {t_seq / t_con:.2f}x (best of 2, results identical)")
 
     if not args.no_baseline:
         from ctrl.control.controllers import augmented_friction

@@ -9,8 +9,10 @@ programs.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -167,6 +169,41 @@ def _lanes_chunk(st, lanes, plant, profile, key, sensors, carry, k0, n_steps, n_
     return carry, (jax.tree.map(lambda x: x[:n_full], r), r.q[n_full:], r.tau[n_full:])
 
 
+class _MergedProgress:
+    """``progress(stage, done, total)`` of two jobs that run at once, reported in order.
+
+    A stage both jobs report (``"variants"`` without draws) is as far as the slower of them;
+    every report of a stage is further than the one before; the lanes' last report is held
+    until :meth:`finish` (after the bank's thread is joined), so it is the last one, as
+    when the two ran one after the other.
+    """
+
+    def __init__(self, progress, stages: dict[str, str]):
+        self._progress, self._stages = progress, stages
+        self._at = dict.fromkeys(stages, 0)
+        self._sent: dict[str, int] = {}
+        self._held = None
+        self._lock = threading.Lock()
+
+    def __call__(self, job: str, done: int, total: int) -> None:
+        with self._lock:
+            self._at[job] = done
+            stage = self._stages[job]
+            k = min(self._at[j] for j, s in self._stages.items() if s == stage)
+            if k <= self._sent.get(stage, 0):
+                return
+            if k >= total and stage == self._stages["lanes"]:
+                self._held = (stage, k, total)
+                return
+            self._sent[stage] = k
+            self._progress(stage, k, total)
+
+    def finish(self) -> None:
+        if self._held is not None:
+            held, self._held = self._held, None
+            self._progress(*held)
+
+
 def _chunked(init, chunk, n, stage, progress):
     """Run ``chunk(carry, k0, m)`` over n samples in equal chunks; outputs cut to n."""
     n_chunks = max(1, math.ceil(n / _CHUNK_MAX))
@@ -235,7 +272,8 @@ def run_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Pro
                    sensor_cfg: SensorConfig | None = None, cov_draws: Params | None = None, *,
                    variants: tuple = DEFAULT_VARIANTS, warmup_s: float = 0.2,
                    progress: Callable[[str, int, int], None] | None = None,
-                   identified_lugre: LuGreModel | None = None) -> ComparisonResult:
+                   identified_lugre: LuGreModel | None = None,
+                   concurrent: bool = True) -> ComparisonResult:
     """Run every variant, then variant (b) over the parameter draws.
 
     Args:
@@ -257,6 +295,9 @@ def run_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Pro
             "variants" or "uncertainty".
         identified_lugre: the identified LuGre dynamic parameters (sigma0, sigma1 (3,)) of
             variant ``"augmented-lugre"`` (its static part is ``identified``), or None.
+        concurrent: run the bank of structurally different variants in a worker thread
+            while this thread runs the augmented lanes and the draws (the default; the
+            results are the same bit for bit); False runs them one after the other.
 
     Returns:
         :class:`ComparisonResult`.
@@ -303,32 +344,64 @@ def run_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Pro
     family = tuple(v for v in variants if v in _AUGMENTED_FAMILY)
     bank = tuple(v for v in variants if v not in _AUGMENTED_FAMILY)
     sims = {}
-    t0 = time.perf_counter()
-    if bank:
+    lanes_stage = "variants" if n_draws is None else "uncertainty"
+    both = concurrent and bool(bank) and (bool(family) or n_draws is not None)
+    # the two programs are independent: with both, the bank runs in a worker thread while
+    # this thread runs the lanes (XLA compiles and runs each outside the GIL, so on two
+    # cores the first call compiles both at once and later calls overlap their loops);
+    # each program's numbers are those of a run alone
+    merged = _MergedProgress(progress, {"bank": "variants", "lanes": lanes_stage}) if (
+        both and progress is not None) else None
+
+    def run_bank():
+        t0 = time.perf_counter()
         st = _Static(variants=bank, design=design)
+        prog = progress if merged is None else (lambda s_, k, m: merged("bank", k, m))
         out = _chunked(lambda: _variants_init(st, identified, identified_lugre, *args),
                        lambda c, k0, m: _variants_chunk(st, identified, identified_lugre,
                                                         *args, c, k0, m),
-                       n, "variants", progress)
-        sims.update({v: jax.tree.map(lambda x, i=i: x[i], out) for i, v in enumerate(bank)})
-    timing["variants_s"] = time.perf_counter() - t0
-    q = tau = None
+                       n, "variants", prog)
+        return out, time.perf_counter() - t0
+
+    pool = ThreadPoolExecutor(1, thread_name_prefix="hipsim-bank") if both else None
+    try:
+        fut = pool.submit(run_bank) if both else None
+        if bank and not both:
+            out, timing["variants_s"] = run_bank()
+            sims.update({v: jax.tree.map(lambda x, i=i: x[i], out) for i, v in enumerate(bank)})
+        q = tau = None
+        if family or n_draws is not None:
+            true_static = static_params(true_plant_cfg)
+            lanes = [_AUGMENTED_FAMILY[v](identified, true_static) for v in family]
+            lanes = jax.tree.map(lambda *xs: jnp.stack(xs), *lanes) if lanes else None
+            if n_draws is not None:
+                lanes = cov_draws if lanes is None else jax.tree.map(
+                    lambda a, b: jnp.concatenate([a, jnp.asarray(b, a.dtype)]), lanes,
+                    cov_draws)
+            st = _Static(variants=("augmented-lanes",), design=design)
+            nf = len(family)
+            prog = progress if merged is None else (lambda s_, k, m: merged("lanes", k, m))
+            t0 = time.perf_counter()
+            full, q, tau = _chunked(lambda: _lanes_init(st, lanes, *args),
+                                    lambda c, k0, m: _lanes_chunk(st, lanes, *args, c, k0, m,
+                                                                  nf),
+                                    n, lanes_stage, prog)
+            timing["lanes_s"] = time.perf_counter() - t0
+        if fut is not None:
+            out, timing["variants_s"] = fut.result()
+            sims.update({v: jax.tree.map(lambda x, i=i: x[i], out) for i, v in enumerate(bank)})
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True)
+    if merged is not None:
+        merged.finish()
     if family or n_draws is not None:
-        true_static = static_params(true_plant_cfg)
-        lanes = [_AUGMENTED_FAMILY[v](identified, true_static) for v in family]
-        lanes = jax.tree.map(lambda *xs: jnp.stack(xs), *lanes) if lanes else None
-        if n_draws is not None:
-            lanes = cov_draws if lanes is None else jax.tree.map(
-                lambda a, b: jnp.concatenate([a, jnp.asarray(b, a.dtype)]), lanes, cov_draws)
-        st = _Static(variants=("augmented-lanes",), design=design)
-        nf = len(family)
-        t0 = time.perf_counter()
-        full, q, tau = _chunked(lambda: _lanes_init(st, lanes, *args),
-                                lambda c, k0, m: _lanes_chunk(st, lanes, *args, c, k0, m, nf),
-                                n, "variants" if n_draws is None else "uncertainty", progress)
         sims.update({v: jax.tree.map(lambda x, i=i: x[i], full) for i, v in enumerate(family)})
-        timing["variants_s" if n_draws is None else "uncertainty_s"] = (
-            time.perf_counter() - t0)
+        lanes_s = timing.pop("lanes_s")
+        if n_draws is None:
+            timing["variants_s"] = max(timing.get("variants_s", 0.0), lanes_s)
+        else:
+            timing["uncertainty_s"] = lanes_s
     sims = {v: sims[v] for v in variants}
     for v, s in sims.items():
         k = _nonfinite_sample(np.concatenate([s.q, s.qd, s.tau], axis=-1))

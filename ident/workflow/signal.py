@@ -48,8 +48,6 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
-import scipy.linalg
-from scipy import signal as sps
 
 from ident.core.aot import exported_jit
 from ident.core.chunks import map_chunks
@@ -182,6 +180,7 @@ def butter_derivatives(x, fs: float, cutoff_hz: float = DEFAULT_CUTOFF_HZ, order
     Raises:
         ValueError: bad shape, non-finite sample (named), or cutoff outside (0, fs/2).
     """
+    from scipy import signal as sps  # scipy.signal takes 0.5 s to import: on use
     x = _as_2d(x, "x")
     _check_rate(fs, cutoff_hz)
     sos = sps.butter(order, cutoff_hz, btype="low", fs=fs, output="sos")
@@ -195,6 +194,7 @@ def butter_derivatives(x, fs: float, cutoff_hz: float = DEFAULT_CUTOFF_HZ, order
 
 def _savgol_window(fs, cutoff_hz, polyorder):
     """Smallest odd window whose Savitzky-Golay smoothing gain at ``cutoff_hz`` is <= 0.5."""
+    from scipy import signal as sps  # scipy.signal takes 0.5 s to import: on use
     w = 2 * math.pi * cutoff_hz / fs
     for half in range(polyorder // 2 + 1, int(20 * fs / cutoff_hz)):
         c = sps.savgol_coeffs(2 * half + 1, polyorder)
@@ -221,6 +221,7 @@ def savgol_derivatives(x, fs: float, cutoff_hz: float = DEFAULT_CUTOFF_HZ, polyo
     Raises:
         ValueError: bad input, or a window longer than the data.
     """
+    from scipy import signal as sps  # scipy.signal takes 0.5 s to import: on use
     x = _as_2d(x, "x")
     _check_rate(fs, cutoff_hz)
     n = _savgol_window(fs, cutoff_hz, polyorder)
@@ -413,6 +414,8 @@ def _lti(A, u, s_init):
     where the eigenvalues crowd towards 1). Above ``_MAX_MODAL_COND`` the axis runs as a plain
     loop instead. Agreement with filterpy and with the loop is checked in the tests.
     """
+    import scipy.linalg
+    from scipy import signal as sps  # scipy.signal takes 0.5 s to import: on use
     k, d, _ = A.shape
     out = np.empty(u.shape, dtype=np.float64)
     for j in range(k):

@@ -65,6 +65,51 @@ def test_window_and_progress(result):
     assert calls[-1] == ("uncertainty", 1200, 1200)
 
 
+def test_merged_progress_of_two_jobs_is_ordered_and_never_goes_back():
+    """The bank (worker thread) and the lanes report at once: a stage both report is as far
+    as the slower; no report repeats or goes back; the lanes' last report comes last."""
+    got = []
+    m = CMP._MergedProgress(lambda *a: got.append(a), {"bank": "variants", "lanes": "variants"})
+    m("bank", 400, 1200)
+    m("lanes", 400, 1200)
+    m("lanes", 800, 1200)
+    m("bank", 1200, 1200)
+    m("lanes", 1200, 1200)  # the last: held until finish
+    assert got == [("variants", 400, 1200), ("variants", 800, 1200)]
+    m.finish()
+    assert got[-1] == ("variants", 1200, 1200) and len(got) == 3
+    got.clear()
+    m = CMP._MergedProgress(lambda *a: got.append(a),
+                            {"bank": "variants", "lanes": "uncertainty"})
+    m("lanes", 600, 1200)
+    m("lanes", 1200, 1200)  # finished before the bank: still reported after it
+    m("bank", 1200, 1200)
+    m.finish()
+    assert got == [("uncertainty", 600, 1200), ("variants", 1200, 1200),
+                   ("uncertainty", 1200, 1200)]
+
+
+@pytest.mark.slow
+def test_the_bank_in_a_thread_gives_the_results_of_one_after_the_other(setup, result):
+    """``concurrent=True`` (the default, the module's ``result``) runs the plain-PD bank in a
+    worker thread beside the lanes; one after the other gives the same numbers bit for bit
+    (the same compiled programs on the same inputs)."""
+    identified, plant, profile, design = setup
+    res, _ = result
+    other = identified.replace(screw_coulomb=COULOMB_SCALE * identified.screw_coulomb)
+    draws = jax.tree.map(lambda a, b: jnp.stack([a, b]), identified, other)
+    seq = X.run_comparison(identified, plant, profile, n_cycles=1, seed=0, design=design,
+                           cov_draws=draws, variants=VARIANTS, concurrent=False)
+    for v in VARIANTS:
+        for a, b in zip(jax.tree.leaves(res.metrics[v]), jax.tree.leaves(seq.metrics[v]),
+                        strict=True):
+            np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(res.sims[v].tau, seq.sims[v].tau)
+    for a, b in zip(jax.tree.leaves(res.uncertainty.metrics),
+                    jax.tree.leaves(seq.uncertainty.metrics), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
 @pytest.mark.slow
 def test_table_structure_and_identities(result):
     res, _ = result
