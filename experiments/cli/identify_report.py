@@ -153,13 +153,8 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
     Raises:
         as ``identify_log``; ValueError: the validation run diverged.
     """
-    import ident
-    from ctrl.rig.plant import model_params
-    from ident.fit.driver import identify
-    from ident.fit.solvers import LeastSquares
     from ident.logs.runlog import RunLog, read_log
     from ident.model.params_io import params_from_json_dict
-    from ident.model.regressor import predict_torque
     from ident.workflow.prepare import PrepConfig
 
     say = progress or (lambda _label: None)
@@ -172,17 +167,49 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
     if log.meta.get("true_params"):
         true = params_from_json_dict(log.meta["true_params"],
                                      source=f"{source or 'RunLog'}: true_params")
-    notes, extra, t_sim = [], [], 0.0
+    notes, extra, t_sim = [], [], {}
+    pool = None
     if validation_profile is not None and true is None:
         notes.append(f"different-profile validation ({validation_profile}) skipped: the log has "
                      "no true_params to simulate the rig with")
     elif validation_profile is not None:
-        t0 = time.perf_counter()
         say(f"validation: simulate {validation_cycles} cycle(s) of {validation_profile}")
-        extra.append((f"profile:{validation_profile}", validation_log(
-            log.meta, true, validation_profile, float(log.meta["profile"]["period_s"] or 1.0),
-            validation_cycles, validation_seed)))
-        t_sim = time.perf_counter() - t0
+        period = float(log.meta["profile"]["period_s"] or 1.0)
+
+        def simulate():
+            t0 = time.perf_counter()
+            out = validation_log(log.meta, true, validation_profile, period,
+                                 validation_cycles, validation_seed)
+            t_sim["s"] = time.perf_counter() - t0
+            return out
+
+        # the validation run does not depend on the fit: it is simulated in a worker thread
+        # while this thread fits (XLA compiles and runs it outside the GIL), and the
+        # validation step waits for it; the run is the same as simulated here
+        from concurrent.futures import ThreadPoolExecutor
+
+        pool = ThreadPoolExecutor(1, thread_name_prefix="hipsim-validation")
+        extra.append((f"profile:{validation_profile}", pool.submit(simulate).result))
+    try:
+        return _identify_rig_log(log, true, extra, notes, t_sim, solvers=solvers, prep=prep,
+                                 model=model, prior_rel_std=prior_rel_std, nominal=nominal,
+                                 validation_profile=validation_profile,
+                                 validation_cycles=validation_cycles,
+                                 validation_seed=validation_seed, structure=structure,
+                                 say=say, source=source)
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True)
+
+
+def _identify_rig_log(log, true, extra, notes, t_sim, *, solvers, prep, model, prior_rel_std,
+                      nominal, validation_profile, validation_cycles, validation_seed,
+                      structure, say, source):
+    import ident
+    from ctrl.rig.plant import model_params
+    from ident.fit.driver import identify
+    from ident.fit.solvers import LeastSquares
+    from ident.model.regressor import predict_torque
     if structure == "auto":
         has_pd = isinstance((log.meta.get("extra") or {}).get("collector"), dict)
         structure = "stribeck" if has_pd else "smooth"
@@ -219,7 +246,7 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
                                   notes=run.notes + reversal.notes)
     timings = dict(run.timings)
     if extra:
-        timings["validation_simulation"] = t_sim
+        timings["validation_simulation"] = t_sim.get("s", 0.0)  # in its thread
     gains_truth = None
     truth = run.truth
     if true is not None:

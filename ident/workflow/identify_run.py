@@ -359,7 +359,9 @@ def identify_log(log, *, nominal: Params | None = None, model: str = "default",
         prior_rel_std: optional Gaussian prior on the base parameters
             (:class:`~ident.fit.result.Prior` with this relative std).
         extra_validation: (name, RunLog) pairs of further validation runs (e.g. another
-            profile), processed like the held-out cycles with the fitting data's gains.
+            profile), processed like the held-out cycles with the fitting data's gains; the
+            second element may also be a function of no arguments that returns the RunLog
+            (a run still being simulated in another thread: called when it is needed).
         progress: called with a short label before each stage (host progress reporting).
         source: how the log is named in ``config["source"]`` (default its path, or
             "RunLog").
@@ -398,7 +400,7 @@ def identify_log(log, *, nominal: Params | None = None, model: str = "default",
     extra_validation = tuple(extra_validation)
     for k, item in enumerate(extra_validation):
         if not (isinstance(item, tuple) and len(item) == 2 and isinstance(item[0], str)
-                and isinstance(item[1], RunLog)):
+                and (isinstance(item[1], RunLog) or callable(item[1]))):
             raise ValueError(f"extra_validation[{k}]: expected a (name, RunLog) pair, got "
                              f"{type(item).__name__}")
     holdout = prep.holdout_cycles
@@ -527,9 +529,14 @@ def identify_log(log, *, nominal: Params | None = None, model: str = "default",
                                               prep.reversal_speed))
     else:
         notes.append("no held-out cycles (holdout_cycles = 0): no held-out validation")
-    for name, vlog in extra_validation:
+    for k, (name, vlog) in enumerate(extra_validation):
         t0 = time.perf_counter()
         say(f"validation: {name}")
+        if not isinstance(vlog, RunLog):
+            vlog = vlog()
+            if not isinstance(vlog, RunLog):
+                raise ValueError(f"extra_validation[{k}] ({name}): the function returned "
+                                 f"{type(vlog).__name__}, expected a RunLog")
         vd = prepare_data(vlog, nominal, cutoff_hz, prep, select=False, gains=gains)
         for m in methods:
             validation[m].append(validate_fit(fits[m], vd.data, vd.t, name,

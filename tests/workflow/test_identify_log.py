@@ -122,3 +122,30 @@ def test_wrong_solver_type_is_a_clear_error():
         Adam(learning_rate=float("nan"))
     with pytest.raises(TypeError):
         LeastSquares(1e-8)  # keyword-only settings
+
+
+def test_extra_validation_takes_a_run_or_a_function_that_returns_one():
+    """A validation run may still be in the making (``hipsim identify`` simulates it in a
+    worker thread): a function of no arguments stands for it and is called when the run is
+    needed; the validation is that of the run itself. Anything else is refused by name."""
+    from ident.logs.runlog import read_log
+
+    log = read_log(SHIPPED)
+    short = log  # the fitting log itself as the extra run: only how it is passed differs
+    calls = []
+
+    def later():
+        calls.append(1)
+        return short
+
+    a = ident.identify_log(log, extra_validation=[("again", short)])
+    b = ident.identify_log(log, extra_validation=[("again", later)])
+    assert calls == [1]
+    va, vb = a.validation["wls"][-1], b.validation["wls"][-1]
+    assert va.name == vb.name == "again"
+    np.testing.assert_array_equal(va.nrms, vb.nrms)
+    with pytest.raises(ValueError, match=r"extra_validation\[0\] \(again\): the function "
+                                         r"returned str, expected a RunLog"):
+        ident.identify_log(log, extra_validation=[("again", lambda: "log.csv")])
+    with pytest.raises(ValueError, match=r"extra_validation\[0\]: expected a \(name, RunLog\)"):
+        ident.identify_log(log, extra_validation=[("again", 3)])
