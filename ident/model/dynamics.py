@@ -215,11 +215,42 @@ def inverse_dynamics_core(params: Params, q, qd, qdd, load) -> DynamicsResult:
     return DynamicsResult(*arrays)
 
 
-def torque(params: Params, q, qd, qdd, load):
-    """Total motor torque (..., 3) [N m], unchecked (the fast path)."""
-    q, qd, qdd, load = (jnp.asarray(x) for x in (q, qd, qdd, load))
+# samples per step of the chunked loop of a long batch (see :func:`torque`)
+TORQUE_CHUNK = 50000
+
+
+def _torque_flat(params: Params, q, qd, qdd, load):
     tau = fuse_outputs(*_parts_c(params, q, qd, qdd, load)["tau"])
     return _screw_array([tau], _batch_shape(q, qd, qdd, load))[0]
+
+
+def torque(params: Params, q, qd, qdd, load):
+    """Total motor torque (..., 3) [N m], unchecked (the fast path).
+
+    A batch of more than ``2 * TORQUE_CHUNK`` samples (q, qd, qdd (N, 3), load (N,)) is
+    evaluated ``TORQUE_CHUNK`` samples at a time in one ``lax.map`` (padded with its last
+    sample, the padding dropped): the fused loops' intermediates then stay in the cache,
+    where at N = 1e6 in one pass they do not (``benchmarks/bench_dynamics.py`` on the
+    2-core machine of 2026-12-23: 2.7e7 samples/s at N = 1e6 with chunks of 50,000, against
+    1.0e7 in one pass; 1.5e7 with chunks of 100,000, 1.1e7 with 32,768). Chunking rounds
+    differently: within 5e-14 of the one-pass torque, relative to its largest entry
+    (1.7e-14 measured, tested).
+    """
+    q, qd, qdd, load = (jnp.asarray(x) for x in (q, qd, qdd, load))
+    n = q.shape[0] if q.ndim == 2 else 0
+    c = TORQUE_CHUNK
+    if (n <= 2 * c or q.shape != (n, 3) or qd.shape != (n, 3) or qdd.shape != (n, 3)
+            or load.shape != (n,)):
+        return _torque_flat(params, q, qd, qdd, load)
+    m = -(-n // c)
+    pad = m * c - n
+
+    def blocks(x):
+        x = jnp.pad(x, [(0, pad)] + [(0, 0)] * (x.ndim - 1), mode="edge")
+        return x.reshape((m, c) + x.shape[1:])
+
+    out = jax.lax.map(lambda a: _torque_flat(params, *a), tuple(map(blocks, (q, qd, qdd, load))))
+    return out.reshape((m * c, 3))[:n]
 
 
 def torque_matrix(params: Params, q):

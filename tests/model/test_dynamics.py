@@ -409,3 +409,33 @@ def test_fuse_outputs_is_an_exact_identity_in_every_transform():
     np.testing.assert_allclose(jax.jacfwd(f)(x), want, rtol=1e-15, atol=1e-16)
     np.testing.assert_array_equal(jax.vmap(lambda y: fuse_outputs(y, 2.0)[1])(x),
                                   jnp.full(7, 2.0))
+
+
+def test_a_long_batch_is_evaluated_in_chunks_with_the_one_pass_torque(with_friction, iso):
+    """Above 2 * TORQUE_CHUNK samples ``torque`` runs a ``lax.map`` over chunks (padded with
+    the last sample): the same torques as one pass within 5e-14 of the largest (measured
+    1.7e-14: the fused loops round differently in the loop body, and the torque is a sum of
+    parts larger than it; the physics is the same), the padding dropped, and
+    the gradient with respect to the parameters the one-pass gradient within 1e-12 (a sum
+    over 1e5 samples of such roundings)."""
+    from ident.model import dynamics as D
+
+    n = 2 * D.TORQUE_CHUNK + 123  # three chunks, the last mostly padding
+    t = iso.sample(n, cycles=3.0)
+    q, qd, qdd, load = (jnp.asarray(x) for x in iso(t))
+    got = jax.jit(torque)(with_friction, q, qd, qdd, load)
+    ref = jax.jit(D._torque_flat)(with_friction, q, qd, qdd, load)
+    assert got.shape == (n, 3)
+    scale = float(jnp.abs(ref).max())
+    assert float(jnp.abs(got - ref).max()) <= 5e-14 * scale
+    short = torque(with_friction, q[:1000], qd[:1000], qdd[:1000], load[:1000])
+    np.testing.assert_array_equal(short, D._torque_flat(with_friction, q[:1000], qd[:1000],
+                                                        qdd[:1000], load[:1000]))  # one pass
+
+    def loss(f, p):
+        return jnp.sum(f(p, q, qd, qdd, load) ** 2)
+
+    ga = jax.jit(jax.grad(lambda p: loss(torque, p)))(with_friction)
+    gb = jax.jit(jax.grad(lambda p: loss(D._torque_flat, p)))(with_friction)
+    for a, b in zip(jax.tree.leaves(ga), jax.tree.leaves(gb), strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * float(jnp.abs(b).max() + 1))
