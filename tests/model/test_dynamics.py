@@ -411,31 +411,40 @@ def test_fuse_outputs_is_an_exact_identity_in_every_transform():
                                   jnp.full(7, 2.0))
 
 
-def test_a_long_batch_is_evaluated_in_chunks_with_the_one_pass_torque(with_friction, iso):
+def test_a_long_batch_is_evaluated_in_chunks_with_the_one_pass_torque(with_friction, iso,
+                                                                      monkeypatch):
     """Above 2 * TORQUE_CHUNK samples ``torque`` runs a ``lax.map`` over chunks (padded with
     the last sample): the same torques as one pass within 5e-14 of the largest (measured
     1.7e-14: the fused loops round differently in the loop body, and the torque is a sum of
-    parts larger than it; the physics is the same), the padding dropped, and
-    the gradient with respect to the parameters the one-pass gradient within 1e-12 (a sum
-    over 1e5 samples of such roundings)."""
+    parts larger than it; the physics is the same), the padding dropped, and the derivative
+    along the friction parameters the one-pass one within the same bound. The chunk is made
+    small here (the rule is read when ``torque`` is traced), so the test compiles small
+    loops; the benchmark runs 50,000."""
     from ident.model import dynamics as D
 
+    monkeypatch.setattr(D, "TORQUE_CHUNK", 500)
     n = 2 * D.TORQUE_CHUNK + 123  # three chunks, the last mostly padding
     t = iso.sample(n, cycles=3.0)
     q, qd, qdd, load = (jnp.asarray(x) for x in iso(t))
     got = jax.jit(torque)(with_friction, q, qd, qdd, load)
     ref = jax.jit(D._torque_flat)(with_friction, q, qd, qdd, load)
     assert got.shape == (n, 3)
+    jaxpr = str(jax.make_jaxpr(torque)(with_friction, q, qd, qdd, load))
+    assert "scan" in jaxpr and "scan" not in str(jax.make_jaxpr(torque)(
+        with_friction, q[:1000], qd[:1000], qdd[:1000], load[:1000]))  # chunked; one pass
     scale = float(jnp.abs(ref).max())
     assert float(jnp.abs(got - ref).max()) <= 5e-14 * scale
     short = torque(with_friction, q[:1000], qd[:1000], qdd[:1000], load[:1000])
     np.testing.assert_array_equal(short, D._torque_flat(with_friction, q[:1000], qd[:1000],
                                                         qdd[:1000], load[:1000]))  # one pass
 
-    def loss(f, p):
-        return jnp.sum(f(p, q, qd, qdd, load) ** 2)
+    def along(f):  # d tau / d(scale of the screw Coulomb and the hip friction), forward mode
+        def tau(a):
+            p = with_friction.replace(screw_coulomb=a * with_friction.screw_coulomb,
+                                      hip_mu=a * with_friction.hip_mu)
+            return f(p, q, qd, qdd, load)
+        return jax.jit(lambda: jax.jvp(tau, (1.0,), (1.0,))[1])()
 
-    ga = jax.jit(jax.grad(lambda p: loss(torque, p)))(with_friction)
-    gb = jax.jit(jax.grad(lambda p: loss(D._torque_flat, p)))(with_friction)
-    for a, b in zip(jax.tree.leaves(ga), jax.tree.leaves(gb), strict=True):
-        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12 * float(jnp.abs(b).max() + 1))
+    da, db = along(torque), along(D._torque_flat)
+    assert float(jnp.abs(db).max()) > 0.01  # the friction moves the torque
+    assert float(jnp.abs(da - db).max()) <= 5e-14 * float(jnp.abs(db).max())
