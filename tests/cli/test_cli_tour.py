@@ -2,9 +2,10 @@
 
 Every line of the tour's ``bash`` block must parse with the real parser (the options it
 shows exist, with the values it gives), and one slow test per line runs it as the README
-writes it, on a small log: ``--cycles 20`` becomes ``--cycles 3`` (the only change to any
-line), and checks what it wrote. The lines form independent chains: a line joins the chain
-of every line that writes or reads a folder it names (``data20`` -> ``id20`` ->
+writes it, on a small log: ``--cycles 20`` becomes ``--cycles 3`` and the design runs 2
+random starts instead of 8 (the only changes to any line), and checks what it wrote. The
+lines form independent chains: a line joins the chain of every line that writes or reads a
+folder it names (``data20`` -> ``id20`` ->
 ``id20/params.json`` ...). Each chain runs in README order in a folder of its own, in one
 process, and each is a test class, so that xdist (``--dist loadscope`` schedules a class
 as a unit) spreads the chains over its workers; a line that needed another chain's output
@@ -69,10 +70,14 @@ def test_every_tour_line_parses(argv, capsys):
 
 
 def _small(argv: list[str]) -> list[str]:
-    """The tour line on a small log: 20 cycles become 3 (the only change)."""
+    """The tour line made small: 20 cycles become 3, and the design runs 2 random starts
+    instead of its default 8 (each start is a full optimisation; the files and checks are
+    those of any number of starts). Nothing else changes."""
     out = list(argv)
     if "--cycles" in out:
         out[out.index("--cycles") + 1] = "3"
+    if out[0] == "design-excitation" and "--starts" not in out:
+        out += ["--starts", "2"]
     return out
 
 
