@@ -205,7 +205,8 @@ def _write_parquet(table: dict, path: Path):
 
 def write_plots(table: dict, folder, params: Params | None = None) -> list[Path]:
     """PNG plots of the per-cycle table: mu_h and c_F with 2-sigma bands (per cycle and the
-    filter), the screw Coulomb and viscous terms. Returns the paths."""
+    filter; a row with ``complete`` 0, such as the provisional open cycle at the end, as a
+    hollow circle), the screw Coulomb and viscous terms. Returns the paths."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -219,15 +220,21 @@ def write_plots(table: dict, folder, params: Params | None = None) -> list[Path]
     fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     for ax, n, unit in ((axes[0], "mu_h", "1"), (axes[1], "c_F", "m")):
         v, s = table[n], table[f"{n}_std"]
-        ax.fill_between(cyc, v - 2 * s, v + 2 * s, alpha=0.25, label="per cycle, 2 sigma")
-        ax.plot(cyc, v, ".", ms=3, label="per cycle")
+        ax.fill_between(cyc, v - 2 * s, v + 2 * s, facecolor="C0", lw=0, alpha=0.25,
+                        label="per cycle, 2 sigma")
+        done = np.asarray(table["complete"], dtype=bool)
+        ax.plot(cyc[done], v[done], ".", color="C0", ms=3, label="per cycle")
+        if not done.all():  # an open cycle (the provisional last row, a cut first one)
+            ax.plot(cyc[~done], v[~done], "o", ms=5, mfc="none", mec="k", mew=0.8,
+                    label="incomplete cycle")
         kv, ks = table[f"kf_{n}"], table[f"kf_{n}_std"]
-        ax.plot(cyc, kv, "-", lw=1.2, label="Kalman filter")
-        ax.fill_between(cyc, kv - 2 * ks, kv + 2 * ks, alpha=0.25, label="Kalman filter, 2 sigma")
+        ax.plot(cyc, kv, "-", color="C1", lw=1.2, label="Kalman filter")
+        ax.fill_between(cyc, kv - 2 * ks, kv + 2 * ks, facecolor="C1", lw=0, alpha=0.25,
+                        label="Kalman filter, 2 sigma")
         ax.set_ylabel(f"{n} [{unit}]")
         ax.grid(alpha=0.3)
     # the legend in one row above the axes, off the bands
-    axes[0].legend(fontsize=8, ncol=4, loc="lower left", bbox_to_anchor=(0.0, 1.0),
+    axes[0].legend(fontsize=8, ncol=3, loc="lower left", bbox_to_anchor=(0.0, 1.0),
                    frameon=False)
     axes[1].set_xlabel("cycle")
     axes[1].xaxis.set_major_locator(MaxNLocator(integer=True))
