@@ -46,6 +46,13 @@ def test_pipeline_writes_the_whole_run(run_dir):
                 "compare/comparison.csv", "compare/comparison.json", "compare/report.md",
                 "compare/tracking_error.png", "compare/torque.png", "identify/validation.png"):
         assert (run_dir / rel).is_file(), rel
+    # the identification's figures are all there, as complete PNGs: with a reversal stage
+    # also its two figures
+    pngs = ["validation.png"] + (["reversals.png", "friction.png"] if (
+        run_dir / "identify" / "reversal.json").is_file() else [])
+    for name in pngs:
+        data = (run_dir / "identify" / name).read_bytes()
+        assert data.startswith(b"\x89PNG") and data.endswith(b"IEND\xaeB`\x82"), name
     compare = (run_dir / "compare" / "report.md").read_text().splitlines()
     assert compare[:3] == ["# hipsim compare", "", "## Headline"]
     assert compare[4].startswith("- augmented-friction tracks")
