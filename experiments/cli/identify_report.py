@@ -10,9 +10,11 @@ writes ``params.json`` (the first method's export), ``fit_<method>.json``, ``rep
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -88,6 +90,12 @@ def _true_torque_scales(meta, true) -> np.ndarray:
     return s / s.mean()
 
 
+@functools.lru_cache(maxsize=1)
+def _background() -> ThreadPoolExecutor:
+    """The worker thread that simulates validation runs (one per process, created on use)."""
+    return ThreadPoolExecutor(1, thread_name_prefix="hipsim-validation")
+
+
 def validation_log(meta: dict, true, profile_name: str, period: float, cycles: int,
                    seed: int):
     """A RunLog of ``cycles`` cycles (after one warm-up) of a log's rig on a profile.
@@ -153,8 +161,13 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
     Raises:
         as ``identify_log``; ValueError: the validation run diverged.
     """
+    import ident
+    from ctrl.rig.plant import model_params
+    from ident.fit.driver import identify
+    from ident.fit.solvers import LeastSquares
     from ident.logs.runlog import RunLog, read_log
     from ident.model.params_io import params_from_json_dict
+    from ident.model.regressor import predict_torque
     from ident.workflow.prepare import PrepConfig
 
     say = progress or (lambda _label: None)
@@ -168,7 +181,6 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
         true = params_from_json_dict(log.meta["true_params"],
                                      source=f"{source or 'RunLog'}: true_params")
     notes, extra, t_sim = [], [], {}
-    pool = None
     if validation_profile is not None and true is None:
         notes.append(f"different-profile validation ({validation_profile}) skipped: the log has "
                      "no true_params to simulate the rig with")
@@ -186,30 +198,7 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
         # the validation run does not depend on the fit: it is simulated in a worker thread
         # while this thread fits (XLA compiles and runs it outside the GIL), and the
         # validation step waits for it; the run is the same as simulated here
-        from concurrent.futures import ThreadPoolExecutor
-
-        pool = ThreadPoolExecutor(1, thread_name_prefix="hipsim-validation")
-        extra.append((f"profile:{validation_profile}", pool.submit(simulate).result))
-    try:
-        return _identify_rig_log(log, true, extra, notes, t_sim, solvers=solvers, prep=prep,
-                                 model=model, prior_rel_std=prior_rel_std, nominal=nominal,
-                                 validation_profile=validation_profile,
-                                 validation_cycles=validation_cycles,
-                                 validation_seed=validation_seed, structure=structure,
-                                 say=say, source=source)
-    finally:
-        if pool is not None:
-            pool.shutdown(wait=True)
-
-
-def _identify_rig_log(log, true, extra, notes, t_sim, *, solvers, prep, model, prior_rel_std,
-                      nominal, validation_profile, validation_cycles, validation_seed,
-                      structure, say, source):
-    import ident
-    from ctrl.rig.plant import model_params
-    from ident.fit.driver import identify
-    from ident.fit.solvers import LeastSquares
-    from ident.model.regressor import predict_torque
+        extra.append((f"profile:{validation_profile}", _background().submit(simulate).result))
     if structure == "auto":
         has_pd = isinstance((log.meta.get("extra") or {}).get("collector"), dict)
         structure = "stribeck" if has_pd else "smooth"
