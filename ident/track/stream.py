@@ -402,17 +402,18 @@ def track_logs(paths, out, params: Params, *, config: TrackerConfig | None = Non
             log, reason = res["log"], res["reason"]
             if log is not None:
                 _check_continues(state["prev"], log, path, state["skipped_since_good"])
-            if prefetch and reason is None and i + 1 < len(files) and (
+            # the state after this block: the next block's preparation starts from it
+            after = None if reason is not None else _view_after(log, path, res["k_block"], trim)
+            if prefetch and after is not None and i + 1 < len(files) and (
                     stop_after is None or n_new + 1 < stop_after):
-                nxt = _view_after(log, path, res["k_block"], trim)
-                ahead = (i + 1, nxt, pool.submit(prep, files[i + 1], nxt))
+                ahead = (i + 1, after, pool.submit(prep, files[i + 1], after))
             rows = []
-            if reason is None:
+            if after is not None:
                 data = res["data"]
                 if tracker.k_next is not None and int(data.k[0]) != tracker.k_next:
                     rows += tracker.gap(int(data.k[0]))
                 rows += tracker.process(data)
-                state.update(_view_after(log, path, res["k_block"], trim))
+                state.update(after)
             else:
                 state["gap_samples"] = int(state.get("gap_samples", 0)) + _samples_of(path,
                                                                                       state)
