@@ -69,6 +69,7 @@ __all__ = [
     "reversal_windows",
     "LogSignals",
     "replay_log",
+    "replayed_torque_gain",
     "reference_rates",
     "windows_of",
     "oe_data_from_log",
@@ -518,6 +519,18 @@ WINDOW_QUANTUM = 25
 COUNT_QUANTUM = 8
 """Window counts are padded up to a multiple of this (windows with an all-zero mask)."""
 
+
+
+def replayed_torque_gain(log, params: Params, source: str = "log") -> np.ndarray:
+    """(3,) [1] a log's torque gains per motor: the collection PD recorded in its sidecar,
+    replayed against its torques (:func:`replay_log`'s ``replay_gain``; what ``hipsim track
+    --torque-gain auto`` divides the torques by).
+
+    Raises:
+        ValueError: as :func:`collector_info` and :func:`replay_log`, naming ``source``.
+    """
+    sig = replay_log(log, params, collector_info(log.meta, source), source=source)
+    return np.asarray(sig.replay_gain)
 
 def windows_of(sig: LogSignals, starts, lengths, pad: bool = True) -> OEData:
     """The :class:`OEData` of windows (starts (M,), lengths (M,) samples) of a replayed log,

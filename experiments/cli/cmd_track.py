@@ -80,8 +80,9 @@ def _params(args, files):
     return params_from_json_dict(tp), f"{side} true_params"
 
 
-def _torque_gain(spec: str, first: Path, params):
-    """(gains (3,) or None, how) from ``--torque-gain``; ValueError naming the option."""
+def _torque_gain(spec: str, first: Path, log, params):
+    """(gains (3,) or None, how) from ``--torque-gain`` (``log``: the first block, read from
+    ``first``); ValueError naming the option."""
     import json
 
     import numpy as np
@@ -91,16 +92,12 @@ def _torque_gain(spec: str, first: Path, params):
     if spec == "none":
         return None, "none (torques as logged)"
     if spec == "auto":
-        from ident.logs.runlog import read_log
-
-        log = read_log(first)
         if not isinstance((log.meta.get("extra") or {}).get("collector"), dict):
             return None, (f"1 ({first}'s sidecar records no collection PD to replay; pass "
                           "--torque-gain for a calibrated rig)")
-        from ctrl.sysid.output_error import collector_info, replay_log
+        from ctrl.sysid.output_error import replayed_torque_gain
 
-        sig = replay_log(log, params, collector_info(log.meta, str(first)), source=str(first))
-        g = np.asarray(sig.replay_gain)
+        g = replayed_torque_gain(log, params, str(first))
         return g, f"{np.round(g, 5).tolist()} from the collection PD's replay of {first}"
     path = Path(spec)
     if path.suffix == ".json" or path.exists():
@@ -138,13 +135,13 @@ def run(args) -> int:
         raise ValueError(f"--alarm-chi2: expected a positive number, got {args.alarm_chi2}")
     files = expand_inputs(args.logs)
     params, source = _params(args, files)
-    gain, gain_how = _torque_gain(args.torque_gain, files[0], params)
     from ident.logs.runlog import read_log
 
     log0 = read_log(files[0])
     period = log0.meta["profile"]["period_s"]
     if not period:
         raise ValueError(f"{files[0]}: the profile has no period; tracking needs cycles")
+    gain, gain_how = _torque_gain(args.torque_gain, files[0], log0, params)
     rate = log0.sample_rate
     walk = (args.walk_rel_cf,) + (args.walk_rel,) * 7  # c_F, c_0 (held), screw terms
     config = TrackerConfig(walk_rel=walk, alarm_chi2=args.alarm_chi2,

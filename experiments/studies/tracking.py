@@ -37,8 +37,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-__all__ = ["simulate_blocks", "write_blocks", "replayed_torque_gain", "step_experiment",
-           "step_seeds_experiment",
+__all__ = ["simulate_blocks", "write_blocks", "step_experiment", "step_seeds_experiment",
            "wander_experiment", "warmup_experiment", "main"]
 
 
@@ -183,14 +182,6 @@ def _crb_since(params, log, k_from, k_to, sensor_std):
     return math.sqrt(np.linalg.inv(A)[0, 0]) / float(params.hip_radius)
 
 
-def replayed_torque_gain(log, params) -> np.ndarray:
-    """(3,) [1] the torque gains of a log by its collection PD's replay, as ``hipsim track
-    --torque-gain auto`` takes them (``ctrl.sysid.output_error.replay_log``)."""
-    from ctrl.sysid.output_error import collector_info, replay_log
-
-    return np.asarray(replay_log(log, params, collector_info(log.meta)).replay_gain)
-
-
 def step_experiment(cycles: int = 12, step_time: float = 6.45, size: float = 0.3,
                     seed: int = 0, sensors=None, gains: str = "replay") -> dict:
     """mu_h steps by ``size`` at ``step_time`` [s] (mid-cycle): the filter after 1, 2, 3
@@ -206,6 +197,7 @@ def step_experiment(cycles: int = 12, step_time: float = 6.45, size: float = 0.3
     plant, params, sensors = _rig(DriftConfig(mu_step=size, mu_step_time=step_time), sensors)
     t0 = time.perf_counter()
     (log,) = simulate_blocks(plant, sensors, ident.iso14242_walking(), 1, cycles, seed)
+    from ctrl.sysid.output_error import replayed_torque_gain
     from ident.track.data import track_data_from_log
 
     g = replayed_torque_gain(log, params) if gains == "replay" else None
