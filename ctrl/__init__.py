@@ -47,6 +47,7 @@ _EXPORTS = {  # exported name: the module that defines it (imported on first use
     "drift_preset": "ctrl.rig.drift",
     "check_profile_workspace": "ctrl.rig.generate",
     "generate_log": "ctrl.rig.generate",
+    "generate_logs": "ctrl.rig.generate",
     "PlantConfig": "ctrl.rig.plant",
     "SensorConfig": "ctrl.rig.sensors",
     "default_collector": "ctrl.rig.true_rig",

@@ -11,6 +11,7 @@ _EXPORTS = {  # exported name: the module that defines it (imported on first use
     "simulate_batch": "ctrl.rig.closed_loop",
     "to_runlog": "ctrl.rig.closed_loop",
     "generate_log": "ctrl.rig.generate",
+    "generate_logs": "ctrl.rig.generate",
     "PlantConfig": "ctrl.rig.plant",
     "SensorConfig": "ctrl.rig.sensors",
     "default_collector": "ctrl.rig.true_rig",

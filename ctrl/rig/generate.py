@@ -2,7 +2,8 @@
 
 :func:`generate_log` runs the data-collection PD on a plant for a warm-up plus the logged
 cycles, in chunks of one cycle, refuses a diverged run and returns the measured signals as
-a log (``ident.logs.runlog``), the warm-up dropped. Writing files is the caller's concern.
+a log (``ident.logs.runlog``), the warm-up dropped; :func:`generate_logs` does the same for
+several seeds in one vmapped run. Writing files is the caller's concern.
 """
 
 from __future__ import annotations
@@ -10,9 +11,10 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
-from ctrl.rig.closed_loop import n_steps_of, simulate, to_runlog
+from ctrl.rig.closed_loop import n_steps_of, simulate, simulate_batch, to_runlog
 from ctrl.rig.collect import collect_pd_info
 from ctrl.rig.plant import PlantConfig
 from ctrl.rig.sensors import SensorConfig
@@ -21,7 +23,10 @@ from ctrl.rig.types import Controller
 from ident.model.profiles import Profile
 from ident.model.workspace import WorkspaceError, check_workspace
 
-__all__ = ["check_profile_workspace", "generate_log"]
+__all__ = ["check_profile_workspace", "generate_log", "generate_logs"]
+
+NOTES = "synthetic log of the simulated true rig"
+"""The sidecar's default ``notes``."""
 
 
 def generate_log(plant_cfg: PlantConfig, sensor_cfg: SensorConfig, profile: Profile,
@@ -29,7 +34,7 @@ def generate_log(plant_cfg: PlantConfig, sensor_cfg: SensorConfig, profile: Prof
                  collector: Controller | None = None,
                  progress: Callable[[int, int], None] | None = None,
                  control_rate_hz: float = 1000.0,
-                 notes: str = "synthetic log of the simulated true rig",
+                 notes: str = NOTES,
                  extra: dict | None = None):
     """Simulate ``skip_cycles + cycles`` cycles and return the log of the last ``cycles``.
 
@@ -54,13 +59,8 @@ def generate_log(plant_cfg: PlantConfig, sensor_cfg: SensorConfig, profile: Prof
         ValueError: bad counts, a profile outside the rig's workspace or without whole
             samples per period, or a run that diverged or left the workspace.
     """
-    for name, v, lo in (("cycles", cycles, 1), ("skip_cycles", skip_cycles, 0)):
-        if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < lo:
-            raise ValueError(f"generate_log: {name}: expected an integer >= {lo}, got {v!r}")
-    chunk = n_steps_of(profile, 1, control_rate_hz)  # raises without whole samples per cycle
-    check_profile_workspace(plant_cfg.params, profile, control_rate_hz)
-    collector = default_collector(profile) if collector is None else collector
-    total = int(skip_cycles) + int(cycles)
+    chunk, collector, total = _prepare("generate_log", plant_cfg, profile, cycles,
+                                       skip_cycles, collector, control_rate_hz)
 
     def on_chunk(done, n):
         if progress is not None:
@@ -68,12 +68,72 @@ def generate_log(plant_cfg: PlantConfig, sensor_cfg: SensorConfig, profile: Prof
 
     sim = simulate(plant_cfg, collector, profile, total, jax.random.PRNGKey(seed), sensor_cfg,
                    control_rate_hz=control_rate_hz, chunk_steps=chunk, on_chunk=on_chunk)
-    sim = jax.device_get(sim)
-    _check_run(sim, plant_cfg, control_rate_hz)
+    return _log_of(jax.device_get(sim), seed, plant_cfg, sensor_cfg, profile, collector,
+                   skip_cycles, control_rate_hz, notes, extra)
+
+
+def generate_logs(plant_cfg: PlantConfig, sensor_cfg: SensorConfig, profile: Profile,
+                  cycles: int, seeds, *, skip_cycles: int = 1,
+                  collector: Controller | None = None, control_rate_hz: float = 1000.0,
+                  notes: str = NOTES,
+                  extra: dict | None = None) -> list:
+    """:func:`generate_log` for several seeds in one vmapped closed-loop run.
+
+    The run is :func:`ctrl.rig.closed_loop.simulate_batch` over ``PRNGKey(seed)``, with the
+    checks and the log of :func:`generate_log` per seed. A lone seed is simulated in two
+    lanes (itself twice): XLA compiles a one-lane batch as a different program, while from
+    two lanes on each lane's numbers do not depend on the batch (measured for 2, 3, 4, 5 and
+    8 lanes), so a seed's log does not depend on which seeds share its run. The numbers
+    differ from :func:`generate_log`'s by rounding (vectorised code; ``docs/sweep.md``).
+
+    Returns:
+        Per seed its :class:`ident.logs.runlog.RunLog`, or the ValueError of its run's checks
+        (diverged, left the workspace).
+
+    Raises:
+        ValueError: as :func:`generate_log` before anything runs (counts, profile), or no
+            seeds.
+    """
+    seeds = [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("generate_logs: seeds: expected at least one seed")
+    chunk, collector, total = _prepare("generate_logs", plant_cfg, profile, cycles,
+                                       skip_cycles, collector, control_rate_hz)
+    lanes = seeds if len(seeds) > 1 else seeds * 2
+    keys = jnp.stack([jax.random.PRNGKey(s) for s in lanes])
+    sim = jax.device_get(simulate_batch(plant_cfg, collector, profile, total, keys,
+                                        sensor_cfg, control_rate_hz=control_rate_hz,
+                                        chunk_steps=chunk))
+    out = []
+    for i, seed in enumerate(seeds):
+        one = jax.tree.map(lambda x, i=i: x[i], sim)
+        try:
+            out.append(_log_of(one, seed, plant_cfg, sensor_cfg, profile, collector,
+                               skip_cycles, control_rate_hz, notes, extra))
+        except ValueError as err:
+            out.append(err)
+    return out
+
+
+def _prepare(who, plant_cfg, profile, cycles, skip_cycles, collector, rate):
+    """The checks before a run: (steps per cycle, collector, cycles in all)."""
+    for name, v, lo in (("cycles", cycles, 1), ("skip_cycles", skip_cycles, 0)):
+        if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < lo:
+            raise ValueError(f"{who}: {name}: expected an integer >= {lo}, got {v!r}")
+    chunk = n_steps_of(profile, 1, rate)  # raises without whole samples per cycle
+    check_profile_workspace(plant_cfg.params, profile, rate)
+    collector = default_collector(profile) if collector is None else collector
+    return chunk, collector, int(skip_cycles) + int(cycles)
+
+
+def _log_of(sim, seed, plant_cfg, sensor_cfg, profile, collector, skip_cycles, rate, notes,
+            extra):
+    """The checked log of one run (host arrays)."""
+    _check_run(sim, plant_cfg, rate)
     return to_runlog(sim, profile, seed=int(seed), plant_cfg=plant_cfg, sensor_cfg=sensor_cfg,
                      controller_name=collector.name, controller_info=_info(collector),
-                     skip_cycles=int(skip_cycles),
-                     control_rate_hz=control_rate_hz, notes=notes, extra=extra)
+                     skip_cycles=int(skip_cycles), control_rate_hz=rate, notes=notes,
+                     extra=extra)
 
 
 def check_profile_workspace(params, profile: Profile, control_rate_hz: float = 1000.0) -> None:

@@ -319,53 +319,14 @@ def draw_columns(rms_deg, failed, rms_reference: float, n: int, why: str = "") -
 
 
 def _rig_logs(settings, axes, seeds: list[int]) -> list:
-    """The logs of ``seeds`` (one configuration) from one vmapped closed-loop run.
-
-    The run is :func:`ctrl.rig.closed_loop.simulate_batch` over ``PRNGKey(seed)`` with what
-    :func:`ctrl.rig.generate.generate_log` does per seed around it (the workspace check, the
-    collection PD, chunks of one cycle, the divergence and workspace checks of the run, the
-    warm-up dropped). A lone seed is simulated in two lanes (itself twice): XLA compiles a
-    one-lane batch as a different program, while from two lanes on each lane's numbers do
-    not depend on the batch (measured for 2, 3, 4, 5 and 8 lanes), so a point's row does not
-    depend on which seeds share its task. The numbers differ from ``generate_log``'s by
-    rounding (``docs/sweep.md``).
-
-    Returns:
-        Per seed its :class:`ident.logs.runlog.RunLog`, or the ValueError of its checks.
-    """
-    import inspect
-
-    import jax
-    import jax.numpy as jnp
-
-    from ctrl.rig import generate as gen
-    from ctrl.rig.closed_loop import n_steps_of, simulate_batch, to_runlog
-    from ctrl.rig.true_rig import default_collector
+    """The logs of ``seeds`` (one configuration) from one vmapped closed-loop run
+    (:func:`ctrl.rig.generate.generate_logs`): per seed its RunLog or its ValueError."""
+    from ctrl.rig.generate import generate_logs
 
     g = settings["generate"]
-    rate, skip, cycles = g["rate_hz"], int(g["warmup_cycles"]), int(axes["cycles"])
     profile, plant, sensors = _rig_setup(settings, axes)
-    chunk = n_steps_of(profile, 1, rate)
-    gen.check_profile_workspace(plant.params, profile, rate)
-    collector = default_collector(profile)
-    lanes = seeds if len(seeds) > 1 else seeds * 2
-    keys = jnp.stack([jax.random.PRNGKey(s) for s in lanes])
-    sim = jax.device_get(simulate_batch(plant, collector, profile, skip + cycles, keys,
-                                        sensors, control_rate_hz=rate, chunk_steps=chunk))
-    notes = inspect.signature(gen.generate_log).parameters["notes"].default
-    info = gen._info(collector)  # noqa: SLF001 (the same sidecar as generate_log's)
-    out = []
-    for i, seed in enumerate(seeds):
-        one = jax.tree.map(lambda x, i=i: x[i], sim)
-        try:
-            gen._check_run(one, plant, rate)  # noqa: SLF001 (generate_log's own checks)
-            out.append(to_runlog(one, profile, seed=int(seed), plant_cfg=plant,
-                                 sensor_cfg=sensors, controller_name=collector.name,
-                                 controller_info=info, skip_cycles=skip,
-                                 control_rate_hz=rate, notes=notes))
-        except ValueError as err:
-            out.append(err)
-    return out
+    return generate_logs(plant, sensors, profile, int(axes["cycles"]), seeds,
+                         skip_cycles=int(g["warmup_cycles"]), control_rate_hz=g["rate_hz"])
 
 
 def _rig_batch(settings, points, task_index) -> list[dict]:

@@ -248,3 +248,17 @@ def test_sensor_from_dict_names_the_bad_key(change, needle):
         SensorConfig.from_dict({**SensorConfig.default().to_dict(), **change})
     with pytest.raises(ValueError, match="expected a dict"):
         SensorConfig.from_dict([1.0])
+
+
+def test_generate_logs_refuses_bad_input_before_it_simulates():
+    """The batched generator checks what generate_log checks, and needs a seed."""
+    import ctrl
+    import ident
+    from ctrl.rig.generate import generate_logs
+
+    plant = ctrl.default_plant_config(default_true_params())
+    sensors, profile = ctrl.SensorConfig.default(), ident.builtin_profile("sinusoid")
+    with pytest.raises(ValueError, match="generate_logs: seeds: expected at least one seed"):
+        generate_logs(plant, sensors, profile, 1, [])
+    with pytest.raises(ValueError, match=r"generate_logs: cycles: expected an integer >= 1"):
+        generate_logs(plant, sensors, profile, 0, [0, 1])
