@@ -1,7 +1,8 @@
 """``hipsim design-excitation``: an identification trajectory optimised under the rig's limits.
 
     hipsim design-excitation --harmonics N --period T --cycles C --out DIR [--starts K]
-                             [--seed S] [--criterion d|e] [--force] [--no-progress]
+                             [--seed S] [--criterion d|e|a] [--weight NAME=W ...]
+                             [--force] [--no-progress]
 
 Designs a Fourier excitation trajectory (``ident.design``, docs/excitation.md) for the
 default identified structure on the calibrated true rig at the default sensor noise and
@@ -66,8 +67,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.add_argument("--starts", type=int, default=8, help="random starts (default 8)")
     p.add_argument("--seed", type=int, default=0, help="seed of the start values (default 0)")
-    p.add_argument("--criterion", choices=("d", "e"), default="d",
-                   help="d: log det (D-optimal, default); e: smallest eigenvalue")
+    p.add_argument("--criterion", choices=("d", "e", "a"), default="d",
+                   help="d: log det (D-optimal, default); e: smallest eigenvalue; a: sum of "
+                        "the relative Cramer-Rao variances (weighted A-optimal, aims at the "
+                        "worst parameters)")
+    p.add_argument("--weight", action="append", default=None, metavar="NAME=W",
+                   help="with --criterion a: only these base parameters, weight W > 0 "
+                        "(repeat; e.g. --weight c_0=1 --weight lever_I_t=1)")
     p.add_argument("--force", action="store_true",
                    help="replace an existing output directory of an earlier design")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -86,6 +92,28 @@ def reference_setup():
     spec = default_spec()
     noise = float(SensorConfig.default().torque_noise)
     return nominal, true, spec, mapped_truth(true, spec), noise
+
+
+def parse_weights(items) -> tuple[tuple[str, float], ...] | None:
+    """``--weight NAME=W`` values -> ``((name, w), ...)`` (None for none given).
+
+    Raises:
+        ValueError: an item that is not NAME=number (the item is named).
+    """
+    if not items:
+        return None
+    out = []
+    for it in items:
+        name, sep, val = str(it).partition("=")
+        try:
+            w = float(val)
+        except ValueError:
+            w = None
+        if not sep or not name.strip() or w is None:
+            raise ValueError(f"--weight {it!r}: expected NAME=W, a base parameter name and a "
+                             "number, e.g. c_0=1")
+        out.append((name.strip(), w))
+    return tuple(out)
 
 
 def design(harmonics: int, period: float, cycles: int, starts: int = 8, seed: int = 0,
@@ -153,6 +181,11 @@ def design_json(res, iso, command: str, out: Path) -> dict:
     }
 
 
+_CRITERION_TEXT = {"d": "D-optimal (log det of the information)",
+                   "e": "E-optimal (its smallest eigenvalue)",
+                   "a": "weighted A-optimal (sum of the relative Cramer-Rao variances)"}
+
+
 def report_markdown(res, iso, command: str, out: Path, noise: float) -> str:
     """report.md of a design (``noise``: the torque noise std [N m] it was designed for)."""
     from ident.design.constraints import CONSTRAINT_GROUPS
@@ -163,8 +196,11 @@ def report_markdown(res, iso, command: str, out: Path, noise: float) -> str:
     lines = [
         f"# Excitation design: {cfg.n_harmonics} harmonics, period {cfg.period:g} s, "
         f"{cfg.cycles} cycles", "",
-        f"Criterion {cfg.criterion.upper()}-optimal: log det of the scaled base-parameter "
-        f"information {p.log_det:.2f} (ISO 14242-1 walking, same cycles: {iso.log_det:.2f}).",
+        f"Criterion {_CRITERION_TEXT[cfg.criterion]}"
+        + ("" if cfg.weights is None else " (weights: " + ", ".join(
+            f"{n} {w:g}" for n, w in cfg.weights) + "; the other base parameters 0)")
+        + f". Log det of the scaled base-parameter information {p.log_det:.2f} (ISO 14242-1 "
+        f"walking, same cycles: {iso.log_det:.2f}).",
         f"Condition number of the scaled base regressor (samples the fit uses): "
         f"**{p.condition_number:.1f}** (ISO walking: {iso.condition_number:.0f}).",
         f"Worst relative Cramer-Rao std: **{100 * wv:.3f} %** ({wn}); ISO walking: "
@@ -300,6 +336,10 @@ def run(args) -> int:
     for name in ("starts",):
         if getattr(args, name) < 1:
             raise ValueError(f"--{name}: expected an integer >= 1, got {getattr(args, name)}")
+    weights = parse_weights(args.weight)
+    if weights is not None and args.criterion != "a":
+        raise ValueError(f"--weight: only --criterion a takes weights (got --criterion "
+                         f"{args.criterion})")
     show = not args.no_progress and sys.stderr.isatty()
     bar = None
     if show:
@@ -315,7 +355,7 @@ def run(args) -> int:
     t0 = time.perf_counter()
     try:
         res, prob = design(args.harmonics, args.period, args.cycles, args.starts, args.seed,
-                           args.criterion, progress=progress)
+                           args.criterion, progress=progress, weights=weights)
         iso = iso_prediction(prob, args.cycles)
     finally:
         if bar is not None:
@@ -323,7 +363,8 @@ def run(args) -> int:
     command = "hipsim design-excitation " + " ".join(
         [f"--harmonics {args.harmonics}", f"--period {args.period!r}",
          f"--cycles {args.cycles}", f"--starts {args.starts}", f"--seed {args.seed}",
-         f"--criterion {args.criterion}", "--out DIR"])
+         f"--criterion {args.criterion}",
+         *[f"--weight {n}={w:g}" for n, w in (weights or ())], "--out DIR"])
     params, true = prob.params, reference_setup()[1]
     build_run_dir(out, lambda tmp: write_design(tmp, res, iso, params, true, command, out,
                                              float(prob.noise.torque_noise)),

@@ -21,7 +21,10 @@ then the Schur complement M = F_bb - F_bg F_gg^-1 F_gb, and the Cramer-Rao covar
 The common torque-calibration factor (the mean gain) cannot be revealed by any trajectory and
 is not part of M (docs/excitation.md).
 
-Criteria: ``"d"`` log det M (D-optimal, the default), ``"e"`` log lambda_min(M) (E-optimal).
+Criteria: ``"d"`` log det M (D-optimal, the default), ``"e"`` log lambda_min(M) (E-optimal),
+``"a"`` -log sum_j w_j var_j / beta_j^2 (weighted A-optimal on the relative Cramer-Rao
+variances: with unit weights the sum of squared relative stds, so the worst parameters carry
+it; weights pick chosen parameters, :func:`relative_weights`).
 The condition number is that of the scaled, gated base regressor, sqrt(lambda_max /
 lambda_min) of sum_n w_n A_n^T A_n (the number :func:`ident.fit.identifiability.identifiability`
 reports, with the gate).
@@ -59,12 +62,14 @@ __all__ = [
     "information_from_samples",
     "information_from_regressor",
     "criterion_value",
+    "parameter_weights",
+    "relative_weights",
     "Prediction",
     "predict",
     "reference_base",
 ]
 
-CRITERIA = ("d", "e")
+CRITERIA = ("d", "e", "a")
 
 _CONTRAST = np.array([[1.0, -1.0, 0.0], [1.0, 1.0, -2.0]]).T / np.array([np.sqrt(2), np.sqrt(6)])
 # (3, 2) orthonormal contrasts: relative torque gains with their mean fixed
@@ -237,15 +242,67 @@ def information(prob: DesignProblem, traj: FourierTrajectory, n_grid: int, cycle
     return information_from_samples(prob, q, qd, qdd, f, per)
 
 
-def criterion_value(M, kind: str = "d"):
-    """The criterion of an information matrix M (r, r): larger is better (traceable)."""
+def criterion_value(M, kind: str = "d", rel=None):
+    """The criterion of an information matrix M (r, r): larger is better (traceable).
+
+    ``rel`` (r,) is needed by ``"a"`` only: w_j (s_j / beta_j)^2 of :func:`relative_weights`,
+    so that sum_j rel_j (M^-1)_jj is the weighted sum of the relative variances.
+    """
     M = 0.5 * (M + M.T)
     if kind == "d":
         L = jnp.linalg.cholesky(M)
         return 2.0 * jnp.sum(jnp.log(jnp.diag(L)))
     if kind == "e":
         return jnp.log(jnp.linalg.eigvalsh(M)[0])
+    if kind == "a":
+        if rel is None:
+            raise ValueError("criterion 'a': needs rel (relative_weights)")
+        L = jnp.linalg.cholesky(M)
+        Linv = jax.scipy.linalg.solve_triangular(L, jnp.eye(M.shape[0], dtype=M.dtype),
+                                                 lower=True)
+        return -jnp.log(jnp.sum(rel * jnp.sum(Linv**2, axis=0)))  # diag(M^-1) = col norms
     raise ValueError(f"criterion: expected one of {CRITERIA}, got {kind!r}")
+
+
+def parameter_weights(names, weights=None) -> np.ndarray:
+    """(r,) the weights w of criterion ``"a"`` for base parameters ``names`` (host).
+
+    Args:
+        names: (r,) base parameter names.
+        weights: None (every base parameter weight 1) or ``((name, w), ...)``: only the named
+            base parameters, with weights w > 0.
+
+    Raises:
+        ValueError: an unknown or repeated name (the base parameters are listed) or a weight
+            that is not a finite number > 0.
+    """
+    names = tuple(names)
+    if weights is None:
+        return np.ones(len(names))
+    w = np.zeros(len(names))
+    for name, v in weights:
+        if name not in names:
+            raise ValueError(f"weights: {name!r} is not a base parameter of the design; "
+                             f"expected one of {', '.join(names)}")
+        if w[names.index(name)] > 0:
+            raise ValueError(f"weights: {name!r} is given twice")
+        if isinstance(v, bool) or not isinstance(v, int | float) or not (np.isfinite(v)
+                                                                         and v > 0):
+            raise ValueError(f"weights: {name}={v!r}; expected a finite weight > 0")
+        w[names.index(name)] = float(v)
+    return w
+
+
+def relative_weights(prob: DesignProblem, weights=None):
+    """(r,) w_j (s_j / beta_j)^2 for criterion ``"a"`` (traceable in ``prob``): with it,
+    sum_j rel_j (M^-1)_jj = sum_j w_j var_j / beta_j^2 for the scaled information M.
+
+    Raises:
+        ValueError: bad ``weights`` (:func:`parameter_weights`).
+    """
+    w = parameter_weights(prob.base_names, weights)
+    sc = prob.scales[jnp.asarray(prob.base)]
+    return jnp.asarray(w) * (sc / jnp.abs(prob.beta_ref)) ** 2
 
 
 @dataclass(frozen=True)

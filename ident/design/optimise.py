@@ -46,7 +46,9 @@ from ident.design.criterion import (
     Prediction,
     criterion_value,
     information_from_regressor,
+    parameter_weights,
     predict,
+    relative_weights,
 )
 from ident.design.limits import DesignInputError, LimitsError, RigLimits
 from ident.design.trajectory import (
@@ -104,7 +106,9 @@ class DesignConfig:
             max(64, 20 K).
         check_factor: the final check's grid is this many times denser (>= 1; 10).
         starts: random starts (>= 1); seed: their PRNG seed.
-        criterion: ``"d"`` or ``"e"`` (:data:`ident.design.criterion.CRITERIA`).
+        criterion: ``"d"``, ``"e"`` or ``"a"`` (:data:`ident.design.criterion.CRITERIA`).
+        weights: for ``"a"``: None (every base parameter, weight 1) or ``((name, w), ...)``
+            (only these base parameters; names checked by :func:`design_excitation`).
         outer, inner: augmented-Lagrangian outer iterations and Adam steps per outer one.
         learning_rate: Adam step size in design units; mu0, mu_growth: penalty weight and
             its growth per outer iteration.
@@ -120,6 +124,7 @@ class DesignConfig:
     starts: int = 8
     seed: int = 0
     criterion: str = "d"
+    weights: tuple[tuple[str, float], ...] | None = None
     outer: int = 6
     inner: int = 120
     learning_rate: float = 0.03
@@ -163,6 +168,11 @@ class DesignConfig:
         if self.criterion not in CRITERIA:
             raise DesignInputError(f"criterion: expected one of {CRITERIA}, got "
                                    f"{self.criterion!r}")
+        if self.weights is not None and self.criterion != "a":
+            raise DesignInputError(f"weights: only criterion 'a' takes weights, got criterion "
+                                   f"{self.criterion!r}")
+        if self.weights is not None and not self.weights:
+            raise DesignInputError("weights: expected at least one (name, weight) pair")
         for n in ("learning_rate", "mu0", "mu_growth", "start_scale"):
             v = getattr(self, n)
             if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
@@ -273,7 +283,8 @@ def objective(z, lam, mu, per, prob: DesignProblem, limits: RigLimits, cfg: Desi
                                       screw_ratio(prob.params) * k.Ld[:n], per)
     r = M.shape[0]
     M = M + (1e-12 * jnp.trace(M) / r) * jnp.eye(r)  # keeps a start without motion finite
-    crit = criterion_value(M, cfg.criterion) / (r if cfg.criterion == "d" else 1)
+    rel = relative_weights(prob, cfg.weights) if cfg.criterion == "a" else None
+    crit = criterion_value(M, cfg.criterion, rel) / (r if cfg.criterion == "d" else 1)
     g = constraint_columns(prob.params, limits, q, k, tau, f, fd, tighten=limits.safety)
     pen = jnp.sum(jnp.maximum(0.0, lam + mu * g) ** 2 - lam**2) / (2 * mu)
     return -crit + pen, (crit, g)
@@ -381,11 +392,14 @@ class DesignResult:
         return sum(s.feasible for s in self.starts)
 
 
-def _criterion_of(pred: Prediction, kind: str) -> float:
+def _criterion_of(pred: Prediction, kind: str, w=None) -> float:
     """The criterion of a prediction on the dense grid (D: log det per base parameter; E:
-    -log of the largest scaled variance, a bound on log lambda_min)."""
+    -log of the largest scaled variance, a bound on log lambda_min; A: -log of the weighted
+    sum of relative variances, ``w`` (r,) the weights)."""
     if kind == "d":
         return pred.log_det / len(pred.names)
+    if kind == "a":
+        return float(-np.log(np.sum(np.asarray(w) * pred.rel_std**2)))
     return float(-2 * np.log(np.max(pred.std / np.abs(pred.reference))))
 
 
@@ -433,6 +447,12 @@ def design_excitation(params: Params, true_params: Params, prob: DesignProblem,
     say = progress or (lambda _s: None)
     timings = {}
     kf = load_harmonics_for(cfg, limits)
+    w = None
+    if cfg.criterion == "a":
+        try:
+            w = parameter_weights(prob.base_names, cfg.weights)
+        except ValueError as e:
+            raise DesignInputError(str(e)) from None
     check_limits_satisfiable(params, true_params, limits)
     z0 = jnp.asarray(random_starts(cfg, limits, kf))
     say(f"compiling ({cfg.starts} starts, {cfg.n_harmonics} harmonics)")
@@ -458,7 +478,7 @@ def design_excitation(params: Params, true_params: Params, prob: DesignProblem,
         rep = check_constraints(params, true_params, limits, traj, n_dense)
         q, qd, qdd, f, _ = evaluate(traj, t)
         pred = predict(prob, q, qd, qdd, f, cfg.cycles, prob.noise.rate_hz * cfg.period / n_dense)
-        crit = _criterion_of(pred, cfg.criterion)
+        crit = _criterion_of(pred, cfg.criterion, w)
         preds.append(pred)
         results.append(StartResult(index=s, z=z[s], criterion=crit,
                                    feasible=rep.feasible and bool(np.isfinite(crit)), check=rep,

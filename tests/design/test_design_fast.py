@@ -17,6 +17,8 @@ from ident.design.criterion import (
     NoiseModel,
     criterion_value,
     information_from_regressor,
+    parameter_weights,
+    relative_weights,
 )
 from ident.design.limits import DesignInputError, LimitsError, RigLimits
 from ident.design.optimise import (
@@ -77,7 +79,9 @@ def test_limits_defaults_and_round_trip():
     ({"n_harmonics": 0}, "n_harmonics"), ({"n_harmonics": 13}, "n_harmonics"),
     ({"period": 0.1}, "out of range"), ({"period": 100.0}, "out of range"),
     ({"period": 1.0005}, "milliseconds"), ({"n_harmonics": 6, "period": 1.0}, "5 Hz"),
-    ({"cycles": 0}, "cycles"), ({"starts": 0}, "starts"), ({"criterion": "a"}, "criterion"),
+    ({"cycles": 0}, "cycles"), ({"starts": 0}, "starts"), ({"criterion": "x"}, "criterion"),
+    ({"criterion": "d", "weights": (("c_0", 1.0),)}, "only criterion 'a'"),
+    ({"criterion": "a", "weights": ()}, "at least one"),
 ])
 def test_design_config_rejects_out_of_range(kw, word):
     with pytest.raises(DesignInputError, match=word):
@@ -231,6 +235,35 @@ def test_criterion_values_of_known_matrices():
     assert float(criterion_value(M, "e")) == pytest.approx(math.log(0.5))
     with pytest.raises(ValueError, match="criterion"):
         criterion_value(M, "x")
+    # A: -log sum_j rel_j (M^-1)_jj; variances 1/4, 1/2, 2
+    assert float(criterion_value(M, "a", jnp.ones(3))) == pytest.approx(-math.log(2.75))
+    rel = jnp.asarray([0.0, 2.0, 0.0])  # only the second parameter, weight 2
+    assert float(criterion_value(M, "a", rel)) == pytest.approx(-math.log(1.0))
+    # a full (non-diagonal) M: the diagonal of its inverse, not of M
+    R = jnp.asarray([[2.0, 0.5, 0.1], [0.5, 1.0, 0.2], [0.1, 0.2, 0.7]])
+    ref = np.diag(np.linalg.inv(np.asarray(R))) @ np.asarray([1.0, 3.0, 0.5])
+    assert float(criterion_value(R, "a", jnp.asarray([1.0, 3.0, 0.5]))) == pytest.approx(
+        -math.log(ref), rel=1e-12)
+    with pytest.raises(ValueError, match="rel"):
+        criterion_value(M, "a")
+
+
+def test_relative_weights_are_relative_variances():
+    # the weight of parameter j is w_j (s_j / beta_j)^2, so that with the scaled information
+    # sum_j rel_j (M^-1)_jj is the weighted sum of the relative variances var_j / beta_j^2
+    prob = _fake_problem(3, gains=False)
+    prob = DesignProblem(**{**prob.__dict__, "scales": jnp.asarray([2.0, 1.0, 0.5]),
+                            "beta_ref": jnp.asarray([4.0, -1.0, 0.25])})
+    np.testing.assert_allclose(relative_weights(prob), [0.25, 1.0, 4.0])
+    np.testing.assert_allclose(relative_weights(prob, (("x2", 3.0),)), [0.0, 0.0, 12.0])
+    np.testing.assert_array_equal(parameter_weights(("a", "b")), [1.0, 1.0])
+    with pytest.raises(ValueError, match="'zz' is not a base parameter.*x0, x1, x2"):
+        relative_weights(prob, (("zz", 1.0),))
+    with pytest.raises(ValueError, match="given twice"):
+        parameter_weights(("a", "b"), (("a", 1.0), ("a", 2.0)))
+    for bad in (0.0, -1.0, float("nan"), True):
+        with pytest.raises(ValueError, match="weight > 0"):
+            parameter_weights(("a", "b"), (("a", bad),))
 
 
 def test_information_without_gains_is_the_gram_matrix():
@@ -355,7 +388,10 @@ def _cli(tmp_path, *extra):
 @pytest.mark.parametrize("argv, word", [
     (["--harmonics", "0"], "n_harmonics"), (["--period", "0.2"], "out of range"),
     (["--period", "1.0004"], "milliseconds"), (["--harmonics", "9"], "5 Hz"),
-    (["--starts", "0"], "starts"),
+    (["--starts", "0"], "starts"), (["--weight", "c_0=1"], "only --criterion a"),
+    (["--criterion", "a", "--weight", "c_0"], "expected NAME=W"),
+    (["--criterion", "a", "--weight", "c_0=big"], "expected NAME=W"),
+    (["--criterion", "a", "--weight", "lever_dI=1"], "not a base parameter"),
 ])
 def test_cli_bad_input(tmp_path, capsys, argv, word):
     base = ["design-excitation", "--harmonics", "2", "--period", "1", "--cycles", "2",
