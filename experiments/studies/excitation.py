@@ -1,7 +1,7 @@
 """Optimal excitation, verified end to end: design, check, simulate, identify over run seeds.
 
     python -m experiments.studies.excitation --out DIR [--harmonics 5] [--period 2]
-        [--cycles 20] [--starts 20] [--seeds 20] [--resume | --force]
+        [--cycles 20] [--starts 20] [--seeds 20] [--criterion d|e|a] [--resume | --force]
 
 1. Designs a trajectory (``hipsim design-excitation`` with these options; at least 20 random
    starts), each start checked on a grid ten times denser than the optimised one, and writes
@@ -111,7 +111,8 @@ def _md(summary, design, iso, n_seeds, cycles, elapsed) -> str:
     }
     lines = [
         "# Optimal excitation on the simulated rig", "",
-        f"Design: {design['config']['n_harmonics']} harmonics, period "
+        f"Design ({design['config'].get('criterion', 'd').upper()}-optimal): "
+        f"{design['config']['n_harmonics']} harmonics, period "
         f"{design['config']['period']:g} s, {cycles} fitted cycles, {n_starts} random starts "
         f"({n_feas} feasible on a {design['check_grid']}-point grid per period and ramp, "
         f"{design['config']['check_factor']}x the optimised {design['n_grid']}); "
@@ -153,6 +154,8 @@ def main(argv=None) -> int:
     ap.add_argument("--starts", type=int, default=20)
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0, help="seed of the design's starts")
+    ap.add_argument("--criterion", choices=("d", "e", "a"), default="d",
+                    help="design criterion (hipsim design-excitation --criterion)")
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--resume", action="store_true")
     g.add_argument("--force", action="store_true")
@@ -162,10 +165,12 @@ def main(argv=None) -> int:
     enable_compile_cache()
     out = Path(args.out)
     cfg = {"schema": SCHEMA, "harmonics": args.harmonics, "period": args.period,
-           "cycles": args.cycles, "starts": args.starts, "seed": args.seed}
+           "cycles": args.cycles, "starts": args.starts, "seed": args.seed,
+           "criterion": args.criterion}
     if args.resume and out.exists():
         old = json.loads((out / "config.json").read_text(encoding="utf-8"))
-        if {k: old.get(k) for k in cfg} != cfg:
+        # a study from before --criterion existed designed D-optimally
+        if {k: old.get(k, "d" if k == "criterion" else None) for k in cfg} != cfg:
             raise SystemExit(f"{out}: --resume with other options than the run there ({old})")
     else:
         if out.exists():
@@ -181,12 +186,14 @@ def main(argv=None) -> int:
     if not dj_path.exists():
         say(f"designing ({args.starts} starts)", file=sys.stderr)
         res, prob = design(args.harmonics, args.period, args.cycles, args.starts, args.seed,
+                           args.criterion,
                            progress=lambda s: print("  " + s, file=sys.stderr, flush=True))
         iso = iso_prediction(prob, args.cycles)
         tmp = out / "design.tmp"
         tmp.mkdir(exist_ok=True)
         command = (f"python -m experiments.studies.excitation --harmonics {args.harmonics} "
-                   f"--period {args.period!r} --cycles {args.cycles} --starts {args.starts}")
+                   f"--period {args.period!r} --cycles {args.cycles} --starts {args.starts} "
+                   f"--criterion {args.criterion}")
         write_design(tmp, res, iso, prob.params, reference_setup()[1], command, out / "design",
                      float(prob.noise.torque_noise))
         tmp.rename(out / "design")

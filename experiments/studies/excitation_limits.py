@@ -52,7 +52,7 @@ VARIANTS = {
                     lambda d: {"stroke": 1.5 * d.stroke}, {}),
     "speed x1.5": ("slider speed 1.5x (0.75 m/s: a servo above its rated 3000 rpm)",
                    lambda d: {"slider_speed": 1.5 * d.slider_speed}, {}),
-    "load 0-4500 N": ("load range 300-4500 N (1.5x the ISO maximum)",
+    "load 300-4500 N": ("load range 300-4500 N (1.5x the ISO maximum)",
                       lambda d: {"load_range": (d.load_range[0], 1.5 * d.load_range[1])}, {}),
     "all x1.5": ("angles, stroke, speed and load range all 1.5x",
                  lambda d: {**{k: _widen(getattr(d, k), 1.5)
@@ -79,10 +79,50 @@ def variant_limits(name: str):
     return d.replace(**changes) if changes else d
 
 
+def equilibrated_condition_number(G) -> float:
+    """sqrt(lambda_max / lambda_min) of a Gram matrix with its columns scaled to unit norm
+    (van der Sluis: within sqrt(r) of the best diagonal scaling; a measure of collinearity
+    alone, blind to how much torque each parameter makes)."""
+    import numpy as np
+
+    G = np.asarray(G)
+    d = np.sqrt(np.diag(G))
+    w = np.linalg.eigvalsh(G / np.outer(d, d))
+    return float(np.sqrt(w[-1] / w[0]))
+
+
+def weakest_directions(prob, traj, n_grid: int, k: int = 2) -> list[dict]:
+    """The k weakest directions of the design's gated, scaled base Gram matrix G.
+
+    Each: ``ratio`` sqrt(lambda_max / lambda), so the first is the condition number, and
+    ``components`` the three largest entries of the unit eigenvector (name, value); plus the
+    column norm of the direction's largest component relative to the largest column norm
+    (a direction that is one parameter with a small column is a small torque contribution,
+    not a collinearity).
+    """
+    import numpy as np
+
+    from ident.design.criterion import information
+
+    _M, G = information(prob, traj, n_grid, 1)
+    G = np.asarray(G)
+    w, V = np.linalg.eigh(0.5 * (G + G.T))
+    norms = np.sqrt(np.diag(G))
+    out = []
+    for j in range(k):
+        v = V[:, j]
+        top = np.argsort(-np.abs(v))[:3]
+        out.append({"ratio": float(np.sqrt(w[-1] / w[j])),
+                    "components": [(prob.base_names[i], float(v[i])) for i in top],
+                    "column_norm": float(norms[top[0]] / norms.max())})
+    return out
+
+
 def run_variant(name: str, harmonics: int, period: float, cycles: int, starts: int,
                 seed: int, criterion: str) -> dict:
     """Design variant ``name``; a plain dict of its numbers (or its error)."""
     from experiments.cli.cmd_design import design
+    from ident.design.criterion import information
 
     opts = VARIANTS[name][2]
     k = harmonics * opts.get("harmonics", 1)
@@ -91,7 +131,7 @@ def run_variant(name: str, harmonics: int, period: float, cycles: int, starts: i
     row = {"name": name, "what": VARIANTS[name][0], "harmonics": k, "period_s": T,
            "cycles": cycles, "criterion": criterion}
     try:
-        res, _prob = design(k, T, cycles, starts, seed, criterion, limits=variant_limits(name))
+        res, prob = design(k, T, cycles, starts, seed, criterion, limits=variant_limits(name))
     except ValueError as e:  # an infeasible design is a result of the study, not a crash
         row.update(error=f"{type(e).__name__}: {e}", elapsed_s=time.perf_counter() - t0)
         return row
@@ -106,28 +146,63 @@ def run_variant(name: str, harmonics: int, period: float, cycles: int, starts: i
         best_without_lever_I_t=max(v for n, v in rel.items() if n != "lever_I_t"),
         log_det=p.log_det, n_feasible=res.n_feasible, n_starts=len(res.starts),
         active=[g for g, m in margins.items() if m < 2 * res.limits.safety],
+        weakest=weakest_directions(prob, res.trajectory, res.config.grid * 10),
+        equilibrated_condition_number=equilibrated_condition_number(
+            information(prob, res.trajectory, res.config.grid * 10, 1)[1]),
         timings_s=res.timings, elapsed_s=time.perf_counter() - t0, rel_std=rel)
     return row
 
 
-def _md(rows, cfg) -> str:
+def _iso_numbers(cycles: int) -> dict:
+    """The ISO 14242-1 walking cycle's numbers on the same measures (default limits)."""
+    import ident
+    from experiments.cli.cmd_design import iso_prediction, reference_setup
+    from ident.design.criterion import NoiseModel, information_from_samples, make_problem
+    from ident.design.limits import RigLimits
+
+    nominal, true, spec, ref, noise = reference_setup()
+    prob = make_problem(nominal, spec, ref, true, RigLimits(), NoiseModel(torque_noise=noise))
+    p = iso_prediction(prob, cycles)
+    prof = ident.iso14242_walking()
+    q, qd, qdd, f = prof(prof.sample(1000))
+    _M, G = information_from_samples(prob, q, qd, qdd, f, 1.0)
+    wn, wv = p.worst
+    return {"condition_number": p.condition_number, "worst": wn, "worst_rel_std": wv,
+            "equilibrated_condition_number": equilibrated_condition_number(G)}
+
+
+def _md(rows, cfg, iso=None) -> str:
     lines = [
         "# Excitation designs with the rig's limits widened", "",
         f"{cfg['harmonics']} harmonics, period {cfg['period']:g} s (unless the variant says "
         f"otherwise), {cfg['cycles']} cycles, criterion {cfg['criterion']}, "
         f"{cfg['starts']} random starts per design, each checked on a 10x denser grid.", "",
         "| variant | condition number | worst rel. std % | c_0 % | lever_I_t % | next worst % "
-        "| cycles for 0.5 % | feasible | active limits |",
-        "|---|---|---|---|---|---|---|---|---|"]
+        "| cycles for 0.5 % | feasible | active limits | unit-norm condition number |",
+        "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if "error" in r:
-            lines.append(f"| {r['name']} | {r['error']} | | | | | | | |")
+            lines.append(f"| {r['name']} | {r['error']} | | | | | | | | |")
             continue
         lines.append(
             f"| {r['name']} | {r['condition_number']:.1f} | {100 * r['worst_rel_std']:.3f} "
             f"({r['worst']}) | {100 * r['c_0_rel_std']:.3f} | {100 * r['lever_I_t_rel_std']:.3f}"
             f" | {100 * r['best_without_lever_I_t']:.3f} | {r['cycles_for_target']} | "
-            f"{r['n_feasible']}/{r['n_starts']} | {', '.join(r['active']) or '-'} |")
+            f"{r['n_feasible']}/{r['n_starts']} | {', '.join(r['active']) or '-'} | "
+            f"{r.get('equilibrated_condition_number', math.nan):.1f} |")
+    if iso is not None:
+        lines.append(
+            f"| ISO 14242-1 walking (not designed) | {iso['condition_number']:.1f} | "
+            f"{100 * iso['worst_rel_std']:.3f} ({iso['worst']}) | | | | | | | "
+            f"{iso['equilibrated_condition_number']:.1f} |")
+    lines += ["", "The two weakest directions of each design (sqrt(lambda_max / lambda) of the "
+              "gated, scaled base Gram matrix; the eigenvector's largest entries; the column "
+              "norm of its largest entry relative to the largest column):", ""]
+    for r in rows:
+        if "weakest" in r:
+            lines.append(f"- {r['name']}: " + "; ".join(
+                f"{d['ratio']:.1f}: " + ", ".join(f"{n} {v:+.3f}" for n, v in d["components"])
+                + f" (column {d['column_norm']:.3f})" for d in r["weakest"]))
     lines += ["", "Variants: " + "; ".join(f"**{r['name']}**: {r['what']}" for r in rows) + ".",
               "", f"Targets: condition number <= {COND_TARGET:g}, worst relative std <= "
               f"{100 * REL_STD_TARGET:g} % in {cfg['cycles']} cycles. \"next worst\": the "
@@ -172,6 +247,10 @@ def main(argv=None) -> int:
             shutil.rmtree(out)
         (out / "variants").mkdir(parents=True)
         atomic_write_text(out / "config.json", json.dumps(cfg, indent=1) + "\n")
+    iso_path = out / "iso14242_walking.json"
+    if not iso_path.exists():
+        atomic_write_text(iso_path, json.dumps(_iso_numbers(args.cycles), indent=1) + "\n")
+    iso = json.loads(iso_path.read_text(encoding="utf-8"))
     rows = []
     t0 = time.perf_counter()
     for name in args.only or VARIANTS:
@@ -187,7 +266,7 @@ def main(argv=None) -> int:
         msg = r.get("error") or (f"condition number {r['condition_number']:.1f}, worst "
                                  f"{100 * r['worst_rel_std']:.3f} % ({r['worst']})")
         print(f"  {msg} ({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
-    md = _md(rows, cfg)
+    md = _md(rows, cfg, iso)
     atomic_write_text(out / "results.json", json.dumps(
         {"schema": SCHEMA, "config": cfg, "variants": rows}, indent=1, allow_nan=True) + "\n",
         overwrite=True)

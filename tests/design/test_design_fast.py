@@ -454,3 +454,24 @@ def test_fourier_profile_checks_its_arguments():
         fourier_profile(np.zeros(3), a, a, [0.5, 0.2], [1.0, 2.0])
     with pytest.raises(ProfileError, match="negative"):
         fourier_profile(np.zeros(3), a, a, [0.0, 0.5], [-1.0, 2.0])
+
+
+def test_limits_study_widens_the_named_limits_only():
+    from experiments.studies.excitation_limits import _md, variant_limits
+
+    d = RigLimits()
+    assert variant_limits("defaults") == d
+    a = variant_limits("angles x1.5")
+    for name in ("fe_range", "aa_range", "ier_range"):
+        lo, hi = getattr(d, name)
+        c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
+        assert getattr(a, name) == pytest.approx((c - 1.5 * h, c + 1.5 * h))
+    assert (a.stroke, a.slider_speed, a.load_range) == (d.stroke, d.slider_speed, d.load_range)
+    b = variant_limits("all x2")
+    assert (b.stroke, b.slider_speed, b.load_range) == (2 * d.stroke, 2 * d.slider_speed,
+                                                        (300.0, 6000.0))
+    assert b.slider_accel == d.slider_accel and b.torque_peak == d.torque_peak
+    assert variant_limits("2x harmonics") == d  # a design option, not a limit
+    md = _md([{"name": "stroke x1.5", "what": "w", "error": "DesignInfeasibleError: x"}],
+             {"harmonics": 5, "period": 2.0, "cycles": 20, "criterion": "a", "starts": 8})
+    assert "| stroke x1.5 | DesignInfeasibleError: x |" in md and "unit-norm" in md
