@@ -37,7 +37,7 @@ RATIO_TARGET = 1.5
 COND_TARGET = 30.0
 REL_STD_TARGET = 0.005
 
-__all__ = ["main", "run_seed", "summarise"]
+__all__ = ["main", "run_seed", "summarise", "add_design_options"]
 
 
 def run_seed(profile, seed: int, cycles: int) -> dict:
@@ -140,22 +140,28 @@ def _md(summary, design, iso, n_seeds, cycles, elapsed) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None) -> int:
-    from experiments.cli.cmd_design import design, iso_prediction, reference_setup, write_design
-    from experiments.cli.rundir import check_run_dir
-    from ident.core.atomic import atomic_write_text
-    from ident.core.runtime import enable_compile_cache
-
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+def add_design_options(ap: argparse.ArgumentParser, starts: int, criterion: str) -> None:
+    """The design options a design study shares with ``hipsim design-excitation`` (--out,
+    --harmonics, --period, --cycles, --starts, --seed, --criterion)."""
     ap.add_argument("--out", required=True, type=Path)
     ap.add_argument("--harmonics", type=int, default=5)
     ap.add_argument("--period", type=float, default=2.0)
     ap.add_argument("--cycles", type=int, default=20)
-    ap.add_argument("--starts", type=int, default=20)
-    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--starts", type=int, default=starts)
     ap.add_argument("--seed", type=int, default=0, help="seed of the design's starts")
-    ap.add_argument("--criterion", choices=("d", "e", "a"), default="d",
+    ap.add_argument("--criterion", choices=("d", "e", "a"), default=criterion,
                     help="design criterion (hipsim design-excitation --criterion)")
+
+
+def main(argv=None) -> int:
+    from experiments.cli.cmd_design import design, iso_prediction, reference_setup, write_design
+    from experiments.studies.studydir import open_study_dir
+    from ident.core.atomic import atomic_write_text
+    from ident.core.runtime import enable_compile_cache
+
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    add_design_options(ap, starts=20, criterion="d")
+    ap.add_argument("--seeds", type=int, default=20)
     g = ap.add_mutually_exclusive_group()
     g.add_argument("--resume", action="store_true")
     g.add_argument("--force", action="store_true")
@@ -167,19 +173,8 @@ def main(argv=None) -> int:
     cfg = {"schema": SCHEMA, "harmonics": args.harmonics, "period": args.period,
            "cycles": args.cycles, "starts": args.starts, "seed": args.seed,
            "criterion": args.criterion}
-    if args.resume and out.exists():
-        old = json.loads((out / "config.json").read_text(encoding="utf-8"))
-        # a study from before --criterion existed designed D-optimally
-        if {k: old.get(k, "d" if k == "criterion" else None) for k in cfg} != cfg:
-            raise SystemExit(f"{out}: --resume with other options than the run there ({old})")
-    else:
-        if out.exists():
-            check_run_dir(out, args.force, "config.json", SCHEMA, "study_excitation")
-            import shutil
-
-            shutil.rmtree(out)
-        (out / "seeds").mkdir(parents=True)
-        atomic_write_text(out / "config.json", json.dumps(cfg, indent=1) + "\n")
+    open_study_dir(out, cfg, args.resume, args.force, "study_excitation", "seeds",
+                   defaults={"criterion": "d"})  # a study from before --criterion: D-optimal
     t0 = time.perf_counter()
     say = print
     dj_path = out / "design" / "design.json"

@@ -207,23 +207,21 @@ def _md(rows, cfg, iso=None) -> str:
               "", f"Targets: condition number <= {COND_TARGET:g}, worst relative std <= "
               f"{100 * REL_STD_TARGET:g} % in {cfg['cycles']} cycles. \"next worst\": the "
               "largest relative std apart from lever_I_t's. \"cycles for 0.5 %\": the cycles "
-              "of the same design at which its worst parameter would reach 0.5 %.", ""]
+              "of the same design at which its worst parameter would reach 0.5 %. \"unit-norm "
+              "condition number\": the same Gram matrix with its columns scaled to unit norm "
+              "instead of by the parameters' magnitudes, which measures collinearity alone.",
+              ""]
     return "\n".join(lines)
 
 
 def main(argv=None) -> int:
-    from experiments.cli.rundir import check_run_dir
+    from experiments.studies.excitation import add_design_options
+    from experiments.studies.studydir import open_study_dir
     from ident.core.atomic import atomic_write_text
     from ident.core.runtime import enable_compile_cache
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--out", required=True, type=Path)
-    ap.add_argument("--harmonics", type=int, default=5)
-    ap.add_argument("--period", type=float, default=2.0)
-    ap.add_argument("--cycles", type=int, default=20)
-    ap.add_argument("--starts", type=int, default=8)
-    ap.add_argument("--seed", type=int, default=0, help="seed of the designs' starts")
-    ap.add_argument("--criterion", choices=("d", "e", "a"), default="a")
+    add_design_options(ap, starts=8, criterion="a")
     ap.add_argument("--only", action="append", choices=tuple(VARIANTS), default=None,
                     help="run only these variants (repeat)")
     g = ap.add_mutually_exclusive_group()
@@ -235,18 +233,7 @@ def main(argv=None) -> int:
     cfg = {"schema": SCHEMA, "harmonics": args.harmonics, "period": args.period,
            "cycles": args.cycles, "starts": args.starts, "seed": args.seed,
            "criterion": args.criterion}
-    if args.resume and out.exists():
-        old = json.loads((out / "config.json").read_text(encoding="utf-8"))
-        if {k: old.get(k) for k in cfg} != cfg:
-            raise SystemExit(f"{out}: --resume with other options than the run there ({old})")
-    else:
-        if out.exists():
-            check_run_dir(out, args.force, "config.json", SCHEMA, "study_excitation_limits")
-            import shutil
-
-            shutil.rmtree(out)
-        (out / "variants").mkdir(parents=True)
-        atomic_write_text(out / "config.json", json.dumps(cfg, indent=1) + "\n")
+    open_study_dir(out, cfg, args.resume, args.force, "study_excitation_limits", "variants")
     iso_path = out / "iso14242_walking.json"
     if not iso_path.exists():
         atomic_write_text(iso_path, json.dumps(_iso_numbers(args.cycles), indent=1) + "\n")

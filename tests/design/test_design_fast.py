@@ -475,3 +475,60 @@ def test_limits_study_widens_the_named_limits_only():
     md = _md([{"name": "stroke x1.5", "what": "w", "error": "DesignInfeasibleError: x"}],
              {"harmonics": 5, "period": 2.0, "cycles": 20, "criterion": "a", "starts": 8})
     assert "| stroke x1.5 | DesignInfeasibleError: x |" in md and "unit-norm" in md
+
+
+def test_study_dir_resume_force_and_defaults(tmp_path):
+    from experiments.studies.studydir import open_study_dir
+
+    out = tmp_path / "s"
+    cfg = {"schema": "hipsim.study_x/1", "a": 1, "criterion": "d"}
+    open_study_dir(out, cfg, False, False, "study_x", "seeds")
+    assert (out / "seeds").is_dir()
+    (out / "seeds" / "seed_000.json").write_text("{}")
+    open_study_dir(out, cfg, True, False, "study_x", "seeds")  # same options: kept
+    assert (out / "seeds" / "seed_000.json").exists()
+    with pytest.raises(SystemExit, match="other options"):
+        open_study_dir(out, {**cfg, "a": 2}, True, False, "study_x", "seeds")
+    # a run written before an option existed reads as its default
+    (out / "config.json").write_text(json.dumps({"schema": "hipsim.study_x/1", "a": 1}))
+    open_study_dir(out, cfg, True, False, "study_x", "seeds", defaults={"criterion": "d"})
+    with pytest.raises(SystemExit, match="other options"):
+        open_study_dir(out, {**cfg, "criterion": "a"}, True, False, "study_x", "seeds",
+                       defaults={"criterion": "d"})
+    with pytest.raises(FileExistsError, match="--force"):
+        open_study_dir(out, cfg, False, False, "study_x", "seeds")
+    open_study_dir(out, cfg, False, True, "study_x", "seeds")  # replaced: a fresh folder
+    assert not (out / "seeds" / "seed_000.json").exists()
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "x").write_text("keep")
+    with pytest.raises(FileExistsError):
+        open_study_dir(mine, cfg, False, True, "study_x", "seeds")  # not a study: never
+    assert (mine / "x").read_text() == "keep"
+
+
+def test_limits_study_resume_rebuilds_the_table_from_its_files(tmp_path, capsys):
+    from experiments.studies import excitation_limits as st
+
+    out = tmp_path / "lim"
+    cfg = {"schema": st.SCHEMA, "harmonics": 5, "period": 2.0, "cycles": 20, "starts": 8,
+           "seed": 0, "criterion": "a"}
+    (out / "variants").mkdir(parents=True)
+    (out / "config.json").write_text(json.dumps(cfg))
+    (out / "iso14242_walking.json").write_text(json.dumps(
+        {"condition_number": 1000.0, "worst": "lever_I_t", "worst_rel_std": 0.3,
+         "equilibrated_condition_number": 26.0}))
+    row = {"name": "defaults", "what": "w", "condition_number": 150.0, "worst": "lever_I_t",
+           "worst_rel_std": 0.02, "c_0_rel_std": 0.007, "lever_I_t_rel_std": 0.02,
+           "best_without_lever_I_t": 0.007, "cycles_for_target": 320, "n_feasible": 8,
+           "n_starts": 8, "active": ["slider speed"], "equilibrated_condition_number": 17.0,
+           "weakest": [{"ratio": 150.0, "components": [["lever_I_t", 0.999]],
+                        "column_norm": 0.045}]}
+    (out / "variants" / "defaults.json").write_text(json.dumps(row))
+    assert st.main(["--out", str(out), "--resume", "--only", "defaults"]) == 0
+    md = (out / "results.md").read_text()
+    assert "| defaults | 150.0 | 2.000 (lever_I_t) | 0.700 | 2.000 | 0.700 | 320 | 8/8 |" in md
+    assert "| ISO 14242-1 walking (not designed) | 1000.0 |" in md and "lever_I_t +0.999" in md
+    assert json.loads((out / "results.json").read_text())["variants"][0]["name"] == "defaults"
+    with pytest.raises(SystemExit, match="other options"):
+        st.main(["--out", str(out), "--resume", "--starts", "4", "--only", "defaults"])
