@@ -203,6 +203,15 @@ def report_markdown(res, iso, command: str, out: Path, noise: float) -> str:
         f"walking, same cycles: {iso.log_det:.2f}).",
         f"Condition number of the scaled base regressor (samples the fit uses): "
         f"**{p.condition_number:.1f}** (ISO walking: {iso.condition_number:.0f}).",
+        "Its weakest directions (sqrt(lambda_max / lambda): the eigenvector's largest "
+        "entries; the column norm of the first entry's parameter against the longest "
+        "column): " + "; ".join(
+            f"{d['ratio']:.1f}: " + ", ".join(f"{n} {v:+.3f}" for n, v in d["components"])
+            + f" ({100 * d['column_norm']:.1f} %)" for d in p.weakest) + ". A direction "
+        "that is one parameter with a short column is a small torque, not a collinearity.",
+        f"Condition number with unit-norm columns (collinearity alone): "
+        f"{p.unit_norm_condition_number:.1f} (ISO walking: "
+        f"{iso.unit_norm_condition_number:.1f}).",
         f"Worst relative Cramer-Rao std: **{100 * wv:.3f} %** ({wn}); ISO walking: "
         f"{100 * iwv:.2f} % ({iwn}).",
         f"Samples with every screw above {res.limits.min_screw_speed:g} rad/s: "

@@ -79,50 +79,10 @@ def variant_limits(name: str):
     return d.replace(**changes) if changes else d
 
 
-def equilibrated_condition_number(G) -> float:
-    """sqrt(lambda_max / lambda_min) of a Gram matrix with its columns scaled to unit norm
-    (van der Sluis: within sqrt(r) of the best diagonal scaling; a measure of collinearity
-    alone, blind to how much torque each parameter makes)."""
-    import numpy as np
-
-    G = np.asarray(G)
-    d = np.sqrt(np.diag(G))
-    w = np.linalg.eigvalsh(G / np.outer(d, d))
-    return float(np.sqrt(w[-1] / w[0]))
-
-
-def weakest_directions(prob, traj, n_grid: int, k: int = 2) -> list[dict]:
-    """The k weakest directions of the design's gated, scaled base Gram matrix G.
-
-    Each: ``ratio`` sqrt(lambda_max / lambda), so the first is the condition number, and
-    ``components`` the three largest entries of the unit eigenvector (name, value); plus the
-    column norm of the direction's largest component relative to the largest column norm
-    (a direction that is one parameter with a small column is a small torque contribution,
-    not a collinearity).
-    """
-    import numpy as np
-
-    from ident.design.criterion import information
-
-    _M, G = information(prob, traj, n_grid, 1)
-    G = np.asarray(G)
-    w, V = np.linalg.eigh(0.5 * (G + G.T))
-    norms = np.sqrt(np.diag(G))
-    out = []
-    for j in range(k):
-        v = V[:, j]
-        top = np.argsort(-np.abs(v))[:3]
-        out.append({"ratio": float(np.sqrt(w[-1] / w[j])),
-                    "components": [(prob.base_names[i], float(v[i])) for i in top],
-                    "column_norm": float(norms[top[0]] / norms.max())})
-    return out
-
-
 def run_variant(name: str, harmonics: int, period: float, cycles: int, starts: int,
                 seed: int, criterion: str) -> dict:
     """Design variant ``name``; a plain dict of its numbers (or its error)."""
     from experiments.cli.cmd_design import design
-    from ident.design.criterion import information
 
     opts = VARIANTS[name][2]
     k = harmonics * opts.get("harmonics", 1)
@@ -131,7 +91,7 @@ def run_variant(name: str, harmonics: int, period: float, cycles: int, starts: i
     row = {"name": name, "what": VARIANTS[name][0], "harmonics": k, "period_s": T,
            "cycles": cycles, "criterion": criterion}
     try:
-        res, prob = design(k, T, cycles, starts, seed, criterion, limits=variant_limits(name))
+        res, _prob = design(k, T, cycles, starts, seed, criterion, limits=variant_limits(name))
     except ValueError as e:  # an infeasible design is a result of the study, not a crash
         row.update(error=f"{type(e).__name__}: {e}", elapsed_s=time.perf_counter() - t0)
         return row
@@ -146,29 +106,24 @@ def run_variant(name: str, harmonics: int, period: float, cycles: int, starts: i
         best_without_lever_I_t=max(v for n, v in rel.items() if n != "lever_I_t"),
         log_det=p.log_det, n_feasible=res.n_feasible, n_starts=len(res.starts),
         active=[g for g, m in margins.items() if m < 2 * res.limits.safety],
-        weakest=weakest_directions(prob, res.trajectory, res.config.grid * 10),
-        equilibrated_condition_number=equilibrated_condition_number(
-            information(prob, res.trajectory, res.config.grid * 10, 1)[1]),
+        weakest=[dict(d) for d in p.weakest],
+        equilibrated_condition_number=p.unit_norm_condition_number,
         timings_s=res.timings, elapsed_s=time.perf_counter() - t0, rel_std=rel)
     return row
 
 
 def _iso_numbers(cycles: int) -> dict:
     """The ISO 14242-1 walking cycle's numbers on the same measures (default limits)."""
-    import ident
     from experiments.cli.cmd_design import iso_prediction, reference_setup
-    from ident.design.criterion import NoiseModel, information_from_samples, make_problem
+    from ident.design.criterion import NoiseModel, make_problem
     from ident.design.limits import RigLimits
 
     nominal, true, spec, ref, noise = reference_setup()
     prob = make_problem(nominal, spec, ref, true, RigLimits(), NoiseModel(torque_noise=noise))
     p = iso_prediction(prob, cycles)
-    prof = ident.iso14242_walking()
-    q, qd, qdd, f = prof(prof.sample(1000))
-    _M, G = information_from_samples(prob, q, qd, qdd, f, 1.0)
     wn, wv = p.worst
     return {"condition_number": p.condition_number, "worst": wn, "worst_rel_std": wv,
-            "equilibrated_condition_number": equilibrated_condition_number(G)}
+            "equilibrated_condition_number": p.unit_norm_condition_number}
 
 
 def _md(rows, cfg, iso=None) -> str:

@@ -63,6 +63,8 @@ __all__ = [
     "information_from_regressor",
     "criterion_value",
     "parameter_weights",
+    "unit_norm_condition_number",
+    "weakest_directions",
     "relative_weights",
     "Prediction",
     "predict",
@@ -317,6 +319,10 @@ class Prediction:
             base regressor.
         moving_fraction: share of the samples the gate keeps (weight sum / samples).
         cycles: logged cycles the numbers are for.
+        weakest: the two weakest directions of the gated scaled Gram matrix
+            (:func:`weakest_directions`).
+        unit_norm_condition_number: the condition number with the columns scaled to unit
+            norm instead (:func:`unit_norm_condition_number`).
     """
 
     names: tuple[str, ...]
@@ -327,6 +333,8 @@ class Prediction:
     condition_number: float
     moving_fraction: float
     cycles: int
+    weakest: tuple = ()
+    unit_norm_condition_number: float = float("nan")
 
     @property
     def worst(self) -> tuple[str, float]:
@@ -337,7 +345,42 @@ class Prediction:
         return {"names": list(self.names), "reference": self.reference.tolist(),
                 "std": self.std.tolist(), "rel_std": self.rel_std.tolist(),
                 "log_det": self.log_det, "condition_number": self.condition_number,
-                "moving_fraction": self.moving_fraction, "cycles": self.cycles}
+                "moving_fraction": self.moving_fraction, "cycles": self.cycles,
+                "weakest": [dict(d) for d in self.weakest],
+                "unit_norm_condition_number": self.unit_norm_condition_number}
+
+
+def unit_norm_condition_number(G) -> float:
+    """sqrt(lambda_max / lambda_min) of the Gram matrix G (r, r) with its columns scaled to
+    unit norm: within sqrt(r) of the best diagonal scaling (van der Sluis), a measure of
+    collinearity alone, blind to how much torque each parameter makes (host)."""
+    G = np.asarray(G)
+    d = np.sqrt(np.diag(G))
+    w = np.linalg.eigvalsh(G / np.outer(d, d))
+    return float(np.sqrt(w[-1] / w[0]))
+
+
+def weakest_directions(names, G, k: int = 2) -> tuple[dict, ...]:
+    """The k weakest directions of the gated scaled Gram matrix G (r, r) (host).
+
+    Each: ``ratio`` sqrt(lambda_max / lambda) (the first is the condition number),
+    ``components`` the three largest entries of the unit eigenvector as (name, value), and
+    ``column_norm`` the column norm of its largest entry relative to the longest column. A
+    direction that is one parameter with a short column is a small torque, not a
+    collinearity: since sigma_min <= the shortest column norm <= sigma_max, its inverse
+    bounds the condition number from below.
+    """
+    G = np.asarray(G)
+    w, V = np.linalg.eigh(0.5 * (G + G.T))
+    norms = np.sqrt(np.diag(G))
+    out = []
+    for j in range(min(k, len(names))):
+        v = V[:, j] * (1.0 if V[np.argmax(np.abs(V[:, j])), j] > 0 else -1.0)
+        top = np.argsort(-np.abs(v))[:3]
+        out.append({"ratio": float(np.sqrt(w[-1] / w[j])),
+                    "components": [(names[i], float(v[i])) for i in top],
+                    "column_norm": float(norms[top[0]] / norms.max())})
+    return tuple(out)
 
 
 def _predict_from(prob, M, G):
@@ -370,7 +413,8 @@ def predict(prob: DesignProblem, q, qd, qdd, load, cycles: int,
     return Prediction(names=prob.base_names, reference=beta, std=std,
                       rel_std=std / np.abs(beta), log_det=ld, condition_number=cond,
                       moving_fraction=float(np.mean(om.min(axis=1) > prob.min_screw_speed)),
-                      cycles=int(cycles))
+                      cycles=int(cycles), weakest=weakest_directions(prob.base_names, G),
+                      unit_norm_condition_number=unit_norm_condition_number(G))
 
 
 _info_jit = jax.jit(information_from_samples)

@@ -19,6 +19,8 @@ from ident.design.criterion import (
     information_from_regressor,
     parameter_weights,
     relative_weights,
+    unit_norm_condition_number,
+    weakest_directions,
 )
 from ident.design.limits import DesignInputError, LimitsError, RigLimits
 from ident.design.optimise import (
@@ -246,6 +248,25 @@ def test_criterion_values_of_known_matrices():
         -math.log(ref), rel=1e-12)
     with pytest.raises(ValueError, match="rel"):
         criterion_value(M, "a")
+
+
+def test_weakest_directions_tell_a_short_column_from_a_collinearity():
+    # a short column: diagonal Gram matrix, the weakest direction is that parameter alone,
+    # the condition number 100 is its column's 0.01 of the longest, and unit-norm columns
+    # make it 1 (no collinearity)
+    G = np.diag([100.0, 1.0, 1e-2])
+    w = weakest_directions(("a", "b", "c"), G)
+    assert w[0]["ratio"] == pytest.approx(100.0) and w[1]["ratio"] == pytest.approx(10.0)
+    assert w[0]["components"][0] == ("c", pytest.approx(1.0))
+    assert w[0]["column_norm"] == pytest.approx(0.01)
+    assert unit_norm_condition_number(G) == pytest.approx(1.0)
+    # a collinearity: two unit columns at correlation 0.99, sqrt(1.99 / 0.01)
+    C = np.array([[1.0, 0.99], [0.99, 1.0]])
+    assert unit_norm_condition_number(C) == pytest.approx(math.sqrt(199.0))
+    (d,) = weakest_directions(("a", "b"), C, k=1)
+    assert {n for n, _ in d["components"]} == {"a", "b"}
+    assert sorted(abs(v) for _, v in d["components"]) == pytest.approx([2**-0.5] * 2)
+    assert d["column_norm"] == pytest.approx(1.0)
 
 
 def test_relative_weights_are_relative_variances():
