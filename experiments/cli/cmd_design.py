@@ -14,7 +14,8 @@ if it is an earlier design):
 - ``run.csv``: the whole run at 1 kHz with the ramps from and back to rest (time_s, angles,
   load), as a rig controller loads set points;
 - ``design.json`` (schema ``hipsim.design/1``): coefficients, limits, prediction, margins;
-- ``report.md``: criterion, condition number, predicted stds beside the ISO walking cycle's,
+- ``report.md``: criterion, condition number and its weakest directions (what sets it),
+  predicted stds beside the ISO walking cycle's,
   the constraints with their margins, what stays unidentifiable and why;
 - ``trajectory.png``: angles, slider motion, torque and load against their limits.
 
