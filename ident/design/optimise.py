@@ -168,6 +168,13 @@ class DesignConfig:
         if self.criterion not in CRITERIA:
             raise DesignInputError(f"criterion: expected one of {CRITERIA}, got "
                                    f"{self.criterion!r}")
+        if self.weights is not None:
+            try:
+                pairs = tuple((str(n), float(v)) for n, v in self.weights)
+            except (TypeError, ValueError):
+                raise DesignInputError(f"weights: expected (name, weight) pairs, got "
+                                       f"{self.weights!r}") from None
+            object.__setattr__(self, "weights", pairs)  # hashable: the program's key
         if self.weights is not None and self.criterion != "a":
             raise DesignInputError(f"weights: only criterion 'a' takes weights, got criterion "
                                    f"{self.criterion!r}")

@@ -84,10 +84,17 @@ def test_limits_defaults_and_round_trip():
     ({"cycles": 0}, "cycles"), ({"starts": 0}, "starts"), ({"criterion": "x"}, "criterion"),
     ({"criterion": "d", "weights": (("c_0", 1.0),)}, "only criterion 'a'"),
     ({"criterion": "a", "weights": ()}, "at least one"),
+    ({"criterion": "a", "weights": (("c_0",),)}, "pairs"),
 ])
 def test_design_config_rejects_out_of_range(kw, word):
     with pytest.raises(DesignInputError, match=word):
         DesignConfig(**kw)
+
+
+def test_design_config_weights_become_hashable_pairs():
+    cfg = DesignConfig(criterion="a", weights=[["c_0", 1], ["lever_I_t", 2.5]])  # from JSON
+    assert cfg.weights == (("c_0", 1.0), ("lever_I_t", 2.5))
+    hash(cfg)  # a static argument of the compiled program
 
 
 def test_load_bandwidth_too_low_is_named():
