@@ -36,6 +36,7 @@ def main(argv=None) -> int:
     ap.add_argument("--period", type=float, default=2.0)
     ap.add_argument("--cycles", type=int, default=20)
     ap.add_argument("--starts", type=int, default=8)
+    ap.add_argument("--criterion", choices=("d", "e", "a"), default="d")
     args = ap.parse_args(argv)
 
     import ident
@@ -57,11 +58,11 @@ def main(argv=None) -> int:
     prob = make_problem(p, spec, mapped_truth(tp, spec), tp, lim,
                         NoiseModel(torque_noise=float(SensorConfig.default().torque_noise)))
     cfg = DesignConfig(n_harmonics=args.harmonics, period=args.period, cycles=args.cycles,
-                       starts=args.starts)
+                       starts=args.starts, criterion=args.criterion)
     res = design_excitation(p, tp, prob, lim, cfg)
     tm = res.timings
     steps = cfg.outer * cfg.inner
-    print(f"design: {cfg.n_harmonics} harmonics, {cfg.starts} starts x {steps} Adam steps, "
+    print(f"design ({cfg.criterion}): {cfg.n_harmonics} harmonics, {cfg.starts} starts x {steps} Adam steps, "
           f"grid {cfg.grid}: compile {tm['compile']:.1f} s, optimise {tm['optimise']:.1f} s, "
           f"dense check {tm['check']:.1f} s; {res.n_feasible}/{cfg.starts} feasible, "
           f"condition number {res.prediction.condition_number:.1f}")
