@@ -62,7 +62,8 @@ def main(argv=None) -> int:
     res = design_excitation(p, tp, prob, lim, cfg)
     tm = res.timings
     steps = cfg.outer * cfg.inner
-    print(f"design ({cfg.criterion}): {cfg.n_harmonics} harmonics, {cfg.starts} starts x {steps} Adam steps, "
+    print(f"design ({cfg.criterion}): {cfg.n_harmonics} harmonics, {cfg.starts} starts x "
+          f"{steps} Adam steps, "
           f"grid {cfg.grid}: compile {tm['compile']:.1f} s, optimise {tm['optimise']:.1f} s, "
           f"dense check {tm['check']:.1f} s; {res.n_feasible}/{cfg.starts} feasible, "
           f"condition number {res.prediction.condition_number:.1f}")
