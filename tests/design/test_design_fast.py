@@ -5,6 +5,7 @@ the CLI's refusals."""
 import json
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -276,6 +277,36 @@ def test_weakest_directions_tell_a_short_column_from_a_collinearity():
     assert d["column_norm"] == pytest.approx(1.0)
 
 
+def test_a_criterion_gradient_matches_finite_differences():
+    # the A criterion's exact gradient (through the Cholesky factor and the triangular
+    # solve) against central differences, on a random SPD information matrix
+    rng = np.random.default_rng(3)
+    B = rng.normal(size=(5, 5))
+    M0 = B @ B.T + 5 * np.eye(5)
+    rel = jnp.asarray(rng.uniform(0.1, 2.0, 5))
+    f = jax.jit(lambda m: criterion_value(m, "a", rel))
+    g = np.asarray(jax.grad(f)(jnp.asarray(M0)))
+    h = 1e-6
+    fd = np.zeros_like(M0)
+    for i in range(5):
+        for j in range(5):
+            E = np.zeros_like(M0)
+            E[i, j] = h
+            fd[i, j] = (float(f(jnp.asarray(M0 + E))) - float(f(jnp.asarray(M0 - E)))) / (2 * h)
+    # central differences: truncation ~ h^2 and rounding ~ 1e-16 / h ~ 1e-10 on entries of
+    # order 1e-2; 1e-7 absolute leaves room for both
+    np.testing.assert_allclose(g, fd, atol=1e-7)
+
+
+def test_design_refuses_an_unknown_weight_before_compiling(params):
+    from ident.design.optimise import design_excitation
+
+    prob = _fake_problem(3, gains=False)
+    cfg = DesignConfig(n_harmonics=1, period=1.0, criterion="a", weights=(("zz", 1.0),))
+    with pytest.raises(DesignInputError, match="'zz' is not a base parameter.*x0, x1, x2"):
+        design_excitation(params, params, prob, RigLimits(), cfg)
+
+
 def test_relative_weights_are_relative_variances():
     # the weight of parameter j is w_j (s_j / beta_j)^2, so that with the scaled information
     # sum_j rel_j (M^-1)_jj is the weighted sum of the relative variances var_j / beta_j^2
@@ -419,7 +450,6 @@ def _cli(tmp_path, *extra):
     (["--starts", "0"], "starts"), (["--weight", "c_0=1"], "only --criterion a"),
     (["--criterion", "a", "--weight", "c_0"], "expected NAME=W"),
     (["--criterion", "a", "--weight", "c_0=big"], "expected NAME=W"),
-    (["--criterion", "a", "--weight", "lever_dI=1"], "not a base parameter"),
 ])
 def test_cli_bad_input(tmp_path, capsys, argv, word):
     base = ["design-excitation", "--harmonics", "2", "--period", "1", "--cycles", "2",

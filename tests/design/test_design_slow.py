@@ -31,12 +31,12 @@ def setup():
     return p, tp, prob, lim
 
 
-@pytest.mark.parametrize("criterion, weights", [
-    ("d", None), ("a", None), ("a", (("c_0", 1.0), ("lever_I_t", 2.0)))])
-def test_exact_gradient_matches_finite_differences(setup, criterion, weights):
+def test_exact_gradient_matches_finite_differences(setup):
+    # criterion D through the whole objective; the A criterion's own gradient is checked
+    # in the fast tier (test_a_criterion_gradient_matches_finite_differences), the rest of
+    # the objective is the same program
     p, tp, prob, lim = setup
-    cfg = DesignConfig(n_harmonics=1, period=1.0, cycles=2, n_grid=8, criterion=criterion,
-                       weights=weights)
+    cfg = DesignConfig(n_harmonics=1, period=1.0, cycles=2, n_grid=8)
     z = jnp.asarray(random_starts(cfg, lim, 1)[0])
     z = z.at[3:9].multiply(3.0)  # larger motion: some constraints active
     lam = jnp.full((3 * cfg.grid, len(CONSTRAINT_NAMES)), 5.0)
