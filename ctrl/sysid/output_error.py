@@ -520,7 +520,6 @@ COUNT_QUANTUM = 8
 """Window counts are padded up to a multiple of this (windows with an all-zero mask)."""
 
 
-
 def replayed_torque_gain(log, params: Params, source: str = "log") -> np.ndarray:
     """(3,) [1] a log's torque gains per motor: the collection PD recorded in its sidecar,
     replayed against its torques (:func:`replay_log`'s ``replay_gain``; what ``hipsim track
@@ -531,6 +530,7 @@ def replayed_torque_gain(log, params: Params, source: str = "log") -> np.ndarray
     """
     sig = replay_log(log, params, collector_info(log.meta, source), source=source)
     return np.asarray(sig.replay_gain)
+
 
 def windows_of(sig: LogSignals, starts, lengths, pad: bool = True) -> OEData:
     """The :class:`OEData` of windows (starts (M,), lengths (M,) samples) of a replayed log,
