@@ -34,7 +34,8 @@ NAME = "design-excitation"
 HELP = "design an identification trajectory under the rig's limits (D-optimal)"
 SCHEMA = "hipsim.design/1"
 
-__all__ = ["NAME", "HELP", "SCHEMA", "add_arguments", "run", "design", "iso_prediction",
+__all__ = ["NAME", "HELP", "SCHEMA", "add_arguments", "run", "design", "default_problem",
+           "iso_prediction",
            "write_design", "report_markdown", "reference_setup", "UNIDENTIFIABLE"]
 
 UNIDENTIFIABLE = (
@@ -124,16 +125,28 @@ def design(harmonics: int, period: float, cycles: int, starts: int = 8, seed: in
     Raises:
         ValueError: bad options (LimitsError, DesignInputError), or DesignInfeasibleError.
     """
-    from ident.design.criterion import NoiseModel, make_problem
     from ident.design.limits import RigLimits
     from ident.design.optimise import DesignConfig, design_excitation
 
     cfg = DesignConfig(n_harmonics=harmonics, period=period, cycles=cycles, starts=starts,
                        seed=seed, criterion=criterion, **cfg_options)  # checks first
     limits = RigLimits() if limits is None else limits
-    nominal, true, spec, ref, noise = reference_setup()
-    prob = make_problem(nominal, spec, ref, true, limits, NoiseModel(torque_noise=noise))
-    return design_excitation(nominal, true, prob, limits, cfg, progress=progress), prob
+    setup = reference_setup()
+    prob = default_problem(limits, setup)
+    return design_excitation(setup[0], setup[1], prob, limits, cfg, progress=progress), prob
+
+
+def default_problem(limits=None, setup=None):
+    """The :class:`ident.design.criterion.DesignProblem` of the default rig (nominal
+    parameters, calibrated true rig, default structure and sensor noise) under ``limits``
+    (default :class:`ident.design.limits.RigLimits`); ``setup``: :func:`reference_setup`'s
+    tuple when the caller has it."""
+    from ident.design.criterion import NoiseModel, make_problem
+    from ident.design.limits import RigLimits
+
+    nominal, true, spec, ref, noise = reference_setup() if setup is None else setup
+    return make_problem(nominal, spec, ref, true, RigLimits() if limits is None else limits,
+                        NoiseModel(torque_noise=noise))
 
 
 def iso_prediction(prob, cycles: int):

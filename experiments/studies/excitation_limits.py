@@ -107,23 +107,19 @@ def run_variant(name: str, harmonics: int, period: float, cycles: int, starts: i
         log_det=p.log_det, n_feasible=res.n_feasible, n_starts=len(res.starts),
         active=[g for g, m in margins.items() if m < 2 * res.limits.safety],
         weakest=[dict(d) for d in p.weakest],
-        equilibrated_condition_number=p.unit_norm_condition_number,
+        unit_norm_condition_number=p.unit_norm_condition_number,
         timings_s=res.timings, elapsed_s=time.perf_counter() - t0, rel_std=rel)
     return row
 
 
 def _iso_numbers(cycles: int) -> dict:
     """The ISO 14242-1 walking cycle's numbers on the same measures (default limits)."""
-    from experiments.cli.cmd_design import iso_prediction, reference_setup
-    from ident.design.criterion import NoiseModel, make_problem
-    from ident.design.limits import RigLimits
+    from experiments.cli.cmd_design import default_problem, iso_prediction
 
-    nominal, true, spec, ref, noise = reference_setup()
-    prob = make_problem(nominal, spec, ref, true, RigLimits(), NoiseModel(torque_noise=noise))
-    p = iso_prediction(prob, cycles)
+    p = iso_prediction(default_problem(), cycles)
     wn, wv = p.worst
     return {"condition_number": p.condition_number, "worst": wn, "worst_rel_std": wv,
-            "equilibrated_condition_number": p.unit_norm_condition_number}
+            "unit_norm_condition_number": p.unit_norm_condition_number}
 
 
 def _md(rows, cfg, iso=None) -> str:
@@ -144,12 +140,12 @@ def _md(rows, cfg, iso=None) -> str:
             f"({r['worst']}) | {100 * r['c_0_rel_std']:.3f} | {100 * r['lever_I_t_rel_std']:.3f}"
             f" | {100 * r['best_without_lever_I_t']:.3f} | {r['cycles_for_target']} | "
             f"{r['n_feasible']}/{r['n_starts']} | {', '.join(r['active']) or '-'} | "
-            f"{r.get('equilibrated_condition_number', math.nan):.1f} |")
+            f"{r.get('unit_norm_condition_number', math.nan):.1f} |")
     if iso is not None:
         lines.append(
             f"| ISO 14242-1 walking (not designed) | {iso['condition_number']:.1f} | "
             f"{100 * iso['worst_rel_std']:.3f} ({iso['worst']}) | | | | | | | "
-            f"{iso['equilibrated_condition_number']:.1f} |")
+            f"{iso['unit_norm_condition_number']:.1f} |")
     lines += ["", "The two weakest directions of each design (sqrt(lambda_max / lambda) of the "
               "gated, scaled base Gram matrix; the eigenvector's largest entries; the column "
               "norm of its largest entry relative to the largest column):", ""]

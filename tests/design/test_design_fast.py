@@ -575,11 +575,11 @@ def test_limits_study_resume_rebuilds_the_table_from_its_files(tmp_path, capsys)
     (out / "config.json").write_text(json.dumps(cfg))
     (out / "iso14242_walking.json").write_text(json.dumps(
         {"condition_number": 1000.0, "worst": "lever_I_t", "worst_rel_std": 0.3,
-         "equilibrated_condition_number": 26.0}))
+         "unit_norm_condition_number": 26.0}))
     row = {"name": "defaults", "what": "w", "condition_number": 150.0, "worst": "lever_I_t",
            "worst_rel_std": 0.02, "c_0_rel_std": 0.007, "lever_I_t_rel_std": 0.02,
            "best_without_lever_I_t": 0.007, "cycles_for_target": 320, "n_feasible": 8,
-           "n_starts": 8, "active": ["slider speed"], "equilibrated_condition_number": 17.0,
+           "n_starts": 8, "active": ["slider speed"], "unit_norm_condition_number": 17.0,
            "weakest": [{"ratio": 150.0, "components": [["lever_I_t", 0.999]],
                         "column_norm": 0.045}]}
     (out / "variants" / "defaults.json").write_text(json.dumps(row))
