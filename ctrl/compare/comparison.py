@@ -8,6 +8,7 @@ programs.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 import time
@@ -43,7 +44,7 @@ from ident.model.profiles import Profile
 from ident.model.transmission import screw_jacobian
 from ident.model.workspace import check_workspace
 
-__all__ = ["UncertaintySpread", "ComparisonResult", "run_comparison"]
+__all__ = ["UncertaintySpread", "ComparisonResult", "run_comparison", "warm_comparison"]
 
 _CHUNK_MAX = 400  # samples per compiled chunk at most (progress granularity)
 
@@ -114,10 +115,39 @@ class _Static:
         return hash(self._key())
 
 
-def _bank(st: _Static, identified: Params, lugre: LuGreModel | None, plant: PlantConfig):
+_VERIFICATION = ("inertia", "target_poles", "poles_continuous", "poles_discrete",
+                 "equivalent_hz", "equivalent_damping", "gain_margin_db", "phase_margin_deg",
+                 "gain_crossover_hz", "phase_crossover_hz", "mimo_poles", "inertia_diag_range")
+
+
+def _program_design(design: GainDesign) -> GainDesign:
+    """The design as the compiled programs hold it (static): the PD gains kp, kd zero, since
+    they travel as data (``gains``, :func:`_gains_of`), and the verification fields empty.
+    The gains are the part of a design that depends on the identified parameters (the
+    reflected inertia), so one program serves every identification, and a warm-up can
+    compile it before the identification ends (:func:`warm_comparison`)."""
+    empty = np.zeros(0)
+    return dataclasses.replace(design, kp=np.zeros(3), kd=np.zeros(3), mimo_radius_max=0.0,
+                               **dict.fromkeys(_VERIFICATION, empty))
+
+
+def _gains_of(design: GainDesign) -> jax.Array:
+    """(2, 3) [N m/rad; N m s/rad] the design's kp and kd (the programs' ``gains``)."""
+    return jnp.asarray(np.stack([np.asarray(design.kp, dtype=np.float64),
+                                 np.asarray(design.kd, dtype=np.float64)]))
+
+
+def _design(st: _Static, gains) -> GainDesign:
+    """Inside a program: the static design with the gains of the data."""
+    return dataclasses.replace(st.design, kp=gains[0], kd=gains[1])
+
+
+def _bank(st: _Static, identified: Params, lugre: LuGreModel | None, plant: PlantConfig,
+          gains):
     # lugre (the identified LuGre model) is None unless given; the plant is passed on to the
     # builders that take it (the LuGre oracle), the others get its params exactly as before
-    return C.controller_bank(*(build_variant(v, identified, static_params(plant), st.design,
+    design = _design(st, gains)
+    return C.controller_bank(*(build_variant(v, identified, static_params(plant), design,
                                              identified_lugre=lugre, true_plant=plant)
                                for v in st.variants))
 
@@ -127,16 +157,18 @@ def _rate(st: _Static) -> float:
 
 
 @exported_jit(static_argnames=("st",))
-def _variants_init(st, identified, lugre, plant, profile, key, sensors):
-    c = sim_init(plant, _bank(st, identified, lugre, plant), profile, key, sensors, _rate(st))
+def _variants_init(st, identified, lugre, plant, profile, key, sensors, gains):
+    c = sim_init(plant, _bank(st, identified, lugre, plant, gains), profile, key, sensors,
+                 _rate(st))
     lanes = len(st.variants)
     c = jax.tree.map(lambda x: jnp.broadcast_to(x, (lanes,) + jnp.shape(x)), c)
     return c._replace(ctrl=C.select(c.ctrl, jnp.arange(lanes)))
 
 
 @exported_jit(static_argnames=("st", "n_steps"))
-def _variants_chunk(st, identified, lugre, plant, profile, key, sensors, carry, k0, n_steps):
-    bank = _bank(st, identified, lugre, plant)
+def _variants_chunk(st, identified, lugre, plant, profile, key, sensors, gains, carry, k0,
+                    n_steps):
+    bank = _bank(st, identified, lugre, plant, gains)
     return batch_map(lambda c: sim_run(plant, bank, profile, key, sensors, c, k0, n_steps,
                                        _rate(st)), carry)
 
@@ -152,17 +184,20 @@ _AUGMENTED_FAMILY = {
 
 
 @exported_jit(static_argnames=("st",))
-def _lanes_init(st, lanes, plant, profile, key, sensors):
-    return batch_map(lambda p: sim_init(plant, C.augmented_friction(p, st.design), profile,
+def _lanes_init(st, lanes, plant, profile, key, sensors, gains):
+    design = _design(st, gains)
+    return batch_map(lambda p: sim_init(plant, C.augmented_friction(p, design), profile,
                                         key, sensors, _rate(st)), lanes)
 
 
 @exported_jit(static_argnames=("st", "n_steps", "n_full"))
-def _lanes_chunk(st, lanes, plant, profile, key, sensors, carry, k0, n_steps, n_full):
+def _lanes_chunk(st, lanes, plant, profile, key, sensors, gains, carry, k0, n_steps, n_full):
     """The augmented PD of each lane's Params; the first ``n_full`` lanes (the variants) return
     their whole :class:`SimResult`, the others (the draws) only q and tau."""
+    design = _design(st, gains)
+
     def lane(p, c):
-        return sim_run(plant, C.augmented_friction(p, st.design), profile, key, sensors, c,
+        return sim_run(plant, C.augmented_friction(p, design), profile, key, sensors, c,
                        k0, n_steps, _rate(st))
 
     carry, r = batch_map(lane, lanes, carry)
@@ -204,10 +239,15 @@ class _MergedProgress:
             self._progress(*held)
 
 
+def _chunk_size(n: int) -> int:
+    """Samples per chunk of :func:`_chunked` (equal chunks of at most :data:`_CHUNK_MAX`)."""
+    return math.ceil(n / max(1, math.ceil(n / _CHUNK_MAX)))
+
+
 def _chunked(init, chunk, n, stage, progress):
     """Run ``chunk(carry, k0, m)`` over n samples in equal chunks; outputs cut to n."""
-    n_chunks = max(1, math.ceil(n / _CHUNK_MAX))
-    m = math.ceil(n / n_chunks)
+    m = _chunk_size(n)
+    n_chunks = math.ceil(n / m)
     carry, parts = init(), []
     for j in range(n_chunks):
         carry, out = chunk(carry, j * m, m)
@@ -267,6 +307,134 @@ def _summary(x):
             "p97.5": float(q[2]), "max": float(x.max())}
 
 
+class _Plan(NamedTuple):
+    """The checked inputs of :func:`run_comparison` and the arguments of its programs."""
+
+    variants: tuple
+    identified: Params
+    identified_lugre: LuGreModel | None
+    design: GainDesign
+    sensor_cfg: SensorConfig
+    rate: float
+    n_warm: int
+    n: int
+    n_draws: int | None
+    args: tuple  # (true plant, profile, PRNG key, sensors, gains)
+    bank: tuple  # the structurally different variants (one program, a branch each)
+    family: tuple  # the augmented variants: lanes of one program with the draws
+    lanes: Params | None  # (len(family) + S,) stacked Params, or None
+
+
+def _plan(identified, true_plant_cfg, profile, n_cycles, seed, design, sensor_cfg,
+          cov_draws, variants, warmup_s, identified_lugre) -> _Plan:
+    """Check :func:`run_comparison`'s arguments (raising its errors) and build its
+    programs' arguments."""
+    variants = tuple(variants)
+    unknown = [v for v in variants if v not in VARIANTS]
+    if not variants or unknown or len(set(variants)) != len(variants):
+        raise ValueError(f"variants: expected distinct names from {sorted(VARIANTS)}, got "
+                         f"{variants}")
+    check_variant_inputs(variants, identified_lugre=identified_lugre,
+                         friction_law=true_plant_cfg.friction_law)
+    if identified_lugre is not None:
+        identified_lugre = LuGreModel(*(jnp.broadcast_to(jnp.asarray(x, jnp.float64), (3,))
+                                        for x in identified_lugre))
+    if not (isinstance(n_cycles, int | np.integer) and n_cycles >= 1):
+        raise ValueError(f"n_cycles: expected an integer >= 1, got {n_cycles!r}")
+    sensor_cfg = SensorConfig.default() if sensor_cfg is None else sensor_cfg
+    design = design_gains(identified, profile=profile) if design is None else design
+    if design.delay_samples != true_plant_cfg.delay:
+        raise ValueError(f"design: delay_samples {design.delay_samples} differs from the "
+                         f"plant's delay {true_plant_cfg.delay}")
+    rate = 1.0 / design.dt
+    n_warm = round(warmup_s * rate)
+    if warmup_s < 0 or abs(n_warm - warmup_s * rate) > 1e-9 * max(1.0, warmup_s * rate):
+        raise ValueError(f"warmup_s: expected >= 0 s and whole samples at {rate:g} Hz, got "
+                         f"{warmup_s}")
+    n = n_warm + n_steps_of(profile, n_cycles, rate)
+    q_ref = profile.angles(profile.sample(1000))[0]
+    rep = check_workspace(true_plant_cfg.params, q_ref, what="the profile on the true rig")
+    if not rep.ok:
+        raise ValueError(rep.message)
+    n_draws = None if cov_draws is None else _check_draws(identified, cov_draws)
+    key = jax.random.PRNGKey(seed)
+    # two programs: the bank of the structurally different variants, and the augmented PD
+    # over lanes of Params (the augmented variants, then the draws)
+    family = tuple(v for v in variants if v in _AUGMENTED_FAMILY)
+    bank = tuple(v for v in variants if v not in _AUGMENTED_FAMILY)
+    lanes = None
+    if family or n_draws is not None:
+        true_static = static_params(true_plant_cfg)
+        lanes = [_AUGMENTED_FAMILY[v](identified, true_static) for v in family]
+        lanes = jax.tree.map(lambda *xs: jnp.stack(xs), *lanes) if lanes else None
+        if n_draws is not None:
+            lanes = cov_draws if lanes is None else jax.tree.map(
+                lambda a, b: jnp.concatenate([a, jnp.asarray(b, a.dtype)]), lanes,
+                cov_draws)
+    return _Plan(variants=variants, identified=identified, identified_lugre=identified_lugre,
+                 design=design, sensor_cfg=sensor_cfg, rate=rate, n_warm=n_warm, n=n,
+                 n_draws=n_draws, args=(true_plant_cfg, profile, key, sensor_cfg,
+                                        _gains_of(design)),
+                 bank=bank, family=family, lanes=lanes)
+
+
+def _bank_programs(pl: _Plan):
+    """(init program, chunk program, their leading arguments, the chunk's trailing ones) of
+    the bank: ``init(*head)``, ``chunk(*head, carry, k0, m, *tail)``."""
+    st = _Static(variants=pl.bank, design=_program_design(pl.design))
+    return _variants_init, _variants_chunk, (st, pl.identified, pl.identified_lugre,
+                                             *pl.args), ()
+
+
+def _lanes_programs(pl: _Plan):
+    """As :func:`_bank_programs`, of the lanes (the augmented variants, then the draws)."""
+    st = _Static(variants=("augmented-lanes",), design=_program_design(pl.design))
+    return _lanes_init, _lanes_chunk, (st, pl.lanes, *pl.args), (len(pl.family),)
+
+
+def _run_chunked(programs, n, stage, progress):
+    init, chunk, head, tail = programs
+    return _chunked(lambda: init(*head), lambda c, k0, m: chunk(*head, c, k0, m, *tail), n,
+                    stage, progress)
+
+
+def warm_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Profile,
+                    n_cycles: int = 3, seed: int = 0, design: GainDesign | None = None,
+                    sensor_cfg: SensorConfig | None = None, n_draws: int = 0, *,
+                    variants: tuple = DEFAULT_VARIANTS, warmup_s: float = 0.2,
+                    identified_lugre: LuGreModel | None = None) -> bool:
+    """Compile the programs :func:`run_comparison` will run, without running the loops.
+
+    For a worker thread (:func:`ident.core.aot.warm_in_background`) started before the
+    identification ends: the programs depend on the shapes of the parameters, the number of
+    draws, the rig, the profile and the design's static part (rate, delay, estimator,
+    bandwidth), not on the identified values or the gains (data), so ``identified`` and
+    ``design`` may be the nominal ones. ``n_draws`` stands for a ``cov_draws`` of that many
+    draws (0: none). A later :func:`run_comparison` with other shapes compiles its own.
+    Returns whether every program was compiled here; raises as :func:`run_comparison`.
+    """
+    draws = None if not n_draws else jax.tree.map(
+        lambda x: jnp.broadcast_to(jnp.asarray(x, jnp.float64), (n_draws,) + jnp.shape(x)),
+        identified)
+    pl = _plan(identified, true_plant_cfg, profile, n_cycles, seed, design, sensor_cfg,
+               draws, variants, warmup_s, identified_lugre)
+    m = _chunk_size(pl.n)
+    ok = True
+    for programs in ([_lanes_programs(pl)] if pl.lanes is not None else []) + (
+            [_bank_programs(pl)] if pl.bank else []):
+        init, chunk, head, tail = programs
+        ok &= init.warm(*head)
+        carry = init(*head)  # the start state (its program is compiled now: microseconds)
+        ok &= chunk.warm(*head, carry, 0, m, *tail)  # k0: a Python int, as _chunked's
+    # the feedforward mismatch along the first variant's reference ((n, 3) and (n,) host
+    # arrays, as the runs return them)
+    plant = pl.args[0]
+    z3, z1 = np.zeros((pl.n, 3)), np.zeros(pl.n)
+    ok &= _mismatch_arrays.warm(pl.identified, static_params(plant), jnp.asarray(pl.design.kp),
+                                z3, z3, z3, z1)
+    return ok
+
+
 def run_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Profile,
                    n_cycles: int = 3, seed: int = 0, design: GainDesign | None = None,
                    sensor_cfg: SensorConfig | None = None, cov_draws: Params | None = None, *,
@@ -308,44 +476,16 @@ def run_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Pro
             ``"augmented-lugre"`` without ``identified_lugre``, or
             ``"augmented-lugre-oracle"`` on a rig whose friction law is not ``"lugre"``.
     """
-    variants = tuple(variants)
-    unknown = [v for v in variants if v not in VARIANTS]
-    if not variants or unknown or len(set(variants)) != len(variants):
-        raise ValueError(f"variants: expected distinct names from {sorted(VARIANTS)}, got "
-                         f"{variants}")
-    check_variant_inputs(variants, identified_lugre=identified_lugre,
-                         friction_law=true_plant_cfg.friction_law)
-    if identified_lugre is not None:
-        identified_lugre = LuGreModel(*(jnp.broadcast_to(jnp.asarray(x, jnp.float64), (3,))
-                                        for x in identified_lugre))
-    if not (isinstance(n_cycles, int | np.integer) and n_cycles >= 1):
-        raise ValueError(f"n_cycles: expected an integer >= 1, got {n_cycles!r}")
-    sensor_cfg = SensorConfig.default() if sensor_cfg is None else sensor_cfg
-    design = design_gains(identified, profile=profile) if design is None else design
-    if design.delay_samples != true_plant_cfg.delay:
-        raise ValueError(f"design: delay_samples {design.delay_samples} differs from the "
-                         f"plant's delay {true_plant_cfg.delay}")
-    rate = 1.0 / design.dt
-    n_warm = round(warmup_s * rate)
-    if warmup_s < 0 or abs(n_warm - warmup_s * rate) > 1e-9 * max(1.0, warmup_s * rate):
-        raise ValueError(f"warmup_s: expected >= 0 s and whole samples at {rate:g} Hz, got "
-                         f"{warmup_s}")
-    n = n_warm + n_steps_of(profile, n_cycles, rate)
-    q_ref = profile.angles(profile.sample(1000))[0]
-    rep = check_workspace(true_plant_cfg.params, q_ref, what="the profile on the true rig")
-    if not rep.ok:
-        raise ValueError(rep.message)
-    n_draws = None if cov_draws is None else _check_draws(identified, cov_draws)
-    key = jax.random.PRNGKey(seed)
-    args = (true_plant_cfg, profile, key, sensor_cfg)
+    pl = _plan(identified, true_plant_cfg, profile, n_cycles, seed, design, sensor_cfg,
+               cov_draws, variants, warmup_s, identified_lugre)
+    variants, design, sensor_cfg, identified_lugre = (pl.variants, pl.design, pl.sensor_cfg,
+                                                      pl.identified_lugre)
+    rate, n_warm, n, n_draws = pl.rate, pl.n_warm, pl.n, pl.n_draws
+    bank, family = pl.bank, pl.family
     timing = {}
-    # two programs: the bank of the structurally different variants, and the augmented PD
-    # over lanes of Params (the augmented variants, then the draws)
-    family = tuple(v for v in variants if v in _AUGMENTED_FAMILY)
-    bank = tuple(v for v in variants if v not in _AUGMENTED_FAMILY)
     sims = {}
     lanes_stage = "variants" if n_draws is None else "uncertainty"
-    both = concurrent and bool(bank) and (bool(family) or n_draws is not None)
+    both = concurrent and bool(bank) and pl.lanes is not None
     # the two programs are independent: with both, the bank runs in a worker thread while
     # this thread runs the lanes (XLA compiles and runs each outside the GIL, so on two
     # cores the first call compiles both at once and later calls overlap their loops);
@@ -355,12 +495,8 @@ def run_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Pro
 
     def run_bank():
         t0 = time.perf_counter()
-        st = _Static(variants=bank, design=design)
         prog = progress if merged is None else (lambda s_, k, m: merged("bank", k, m))
-        out = _chunked(lambda: _variants_init(st, identified, identified_lugre, *args),
-                       lambda c, k0, m: _variants_chunk(st, identified, identified_lugre,
-                                                        *args, c, k0, m),
-                       n, "variants", prog)
+        out = _run_chunked(_bank_programs(pl), n, "variants", prog)
         return out, time.perf_counter() - t0
 
     pool = ThreadPoolExecutor(1, thread_name_prefix="hipsim-bank") if both else None
@@ -370,22 +506,10 @@ def run_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Pro
             out, timing["variants_s"] = run_bank()
             sims.update({v: jax.tree.map(lambda x, i=i: x[i], out) for i, v in enumerate(bank)})
         q = tau = None
-        if family or n_draws is not None:
-            true_static = static_params(true_plant_cfg)
-            lanes = [_AUGMENTED_FAMILY[v](identified, true_static) for v in family]
-            lanes = jax.tree.map(lambda *xs: jnp.stack(xs), *lanes) if lanes else None
-            if n_draws is not None:
-                lanes = cov_draws if lanes is None else jax.tree.map(
-                    lambda a, b: jnp.concatenate([a, jnp.asarray(b, a.dtype)]), lanes,
-                    cov_draws)
-            st = _Static(variants=("augmented-lanes",), design=design)
-            nf = len(family)
+        if pl.lanes is not None:
             prog = progress if merged is None else (lambda s_, k, m: merged("lanes", k, m))
             t0 = time.perf_counter()
-            full, q, tau = _chunked(lambda: _lanes_init(st, lanes, *args),
-                                    lambda c, k0, m: _lanes_chunk(st, lanes, *args, c, k0, m,
-                                                                  nf),
-                                    n, lanes_stage, prog)
+            full, q, tau = _run_chunked(_lanes_programs(pl), n, lanes_stage, prog)
             timing["lanes_s"] = time.perf_counter() - t0
         if fut is not None:
             out, timing["variants_s"] = fut.result()

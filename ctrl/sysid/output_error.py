@@ -75,10 +75,12 @@ __all__ = [
     "oe_data_from_log",
     "rollout",
     "rollout_compiled",
+    "warm_rollout",
     "SETTLE",
     "OEFit",
     "Nuisance",
     "fit_output_error",
+    "warm_output_error",
     "DIVERGENCE_FACTOR",
     "IDENTIFIABLE_REL_STD",
 ]
@@ -913,10 +915,7 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
     if jacobian not in ("exact", "fd"):
         raise ValueError(f"jacobian: expected 'exact' or 'fd', got {jacobian!r}")
     info = collector_info(log.meta, source) if info is None else info
-    fields = {f: getattr(plant, f) for f in plant.__dataclass_fields__}
-    fields.update(params=params, friction_law=structure.friction_law,
-                  coarse_substeps=0, substeps=structure.substeps)
-    plant = PlantConfig(**fields)
+    plant = _fit_plant(plant, params, structure)
     if data is None:
         data, _ = oe_data_from_log(log, params, info, cutoff_hz=cutoff_hz, pre_s=pre_s,
                                    post_s=post_s, source=source)
@@ -931,12 +930,7 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
     if bad:
         raise ValueError(f"fit_output_error: start values must be > 0 (the fit works on their "
                          f"logarithms), got {bad}")
-    # weights: 1 / RMS of each screw's replayed command in the windows, a property of the
-    # data alone (weights from the residual at the start values made the objective, and
-    # with it the optimum, depend on the start: 25 starts ended up to 1.1 std apart)
     m = np.asarray(data.mask)[..., None]
-    u_rms = np.sqrt(np.sum(np.asarray(data.u) ** 2 * m, axis=(0, 1)) / m.sum())
-    data = data._replace(sqrt_w=jnp.asarray(1.0 / np.maximum(u_rms, 1e-9)))
     key = _info_key(info)
     # one compiled residual and Jacobian for every pass: the parameters the Fisher test
     # holds stay in the program at their start values (u = 0), and the host solves for the
@@ -945,8 +939,8 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
     scale = np.asarray([start_all[n] for n in names])
     pm = np.asarray([prior[n][0] if n in prior else 0.0 for n in names])
     pisd = np.asarray([1.0 / prior[n][1] if n in prior else 0.0 for n in names])
-    a = _Args(params=params, plant=plant, data=data, scale=jnp.asarray(scale),
-              prior_mean=jnp.asarray(pm), prior_isd=jnp.asarray(pisd))
+    a = _fit_args(params, plant, data, scale, pm, pisd)
+    data = a.data
     rj = _res_jac_exact if jacobian == "exact" else _res_jac_fd
     n_data = 3 * int(np.prod(np.shape(data.mask)))
 
@@ -963,6 +957,10 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
         keep = np.r_[np.arange(n_data), n_data + free]
         return rows(np.asarray(r), free), np.asarray(J)[keep][:, free]
 
+    # the residual's program is compiled here first unless it is compiled or compiling
+    # already (a warm-up thread, :func:`warm_output_error`, compiles the Jacobian's first and
+    # this one after it: compiling it here meanwhile takes it off the path)
+    _res.warm(structure, key, embed(np.zeros(K), np.arange(K)), a)
     struct, held = structure, ()
     free = np.arange(K)
     rel_cr_all = np.full(K, np.nan)
@@ -1024,6 +1022,60 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
                  n_windows=data.n_windows, elapsed_s=time.perf_counter() - t0)
 
 
+def _fit_plant(plant: PlantConfig, params: Params, structure: OEStructure) -> PlantConfig:
+    """The model plant of a fit: ``plant`` with ``params``, the structure's law and sub-steps
+    (fixed: no adaptive sub-steps inside the differentiated rollout)."""
+    fields = {f: getattr(plant, f) for f in plant.__dataclass_fields__}
+    fields.update(params=params, friction_law=structure.friction_law,
+                  coarse_substeps=0, substeps=structure.substeps)
+    return PlantConfig(**fields)
+
+
+def _fit_args(params: Params, plant: PlantConfig, data: OEData, scale, prior_mean,
+              prior_isd) -> _Args:
+    """The compiled residual's arguments: the data weighted by 1 / RMS of each screw's
+    replayed command in the windows (a property of the data alone: weights from the
+    residual at the start values made the objective, and with it the optimum, depend on the
+    start: 25 starts ended up to 1.1 std apart), and (K,) scale and prior arrays."""
+    m = np.asarray(data.mask)[..., None]
+    u_rms = np.sqrt(np.sum(np.asarray(data.u) ** 2 * m, axis=(0, 1)) / m.sum())
+    data = data._replace(sqrt_w=jnp.asarray(1.0 / np.maximum(u_rms, 1e-9)))
+    return _Args(params=params, plant=plant, data=data, scale=jnp.asarray(scale),
+                 prior_mean=jnp.asarray(prior_mean), prior_isd=jnp.asarray(prior_isd))
+
+
+def warm_output_error(log, params: Params, plant: PlantConfig, structure: OEStructure | str,
+                      *, info: CollectorInfo | None = None, cutoff_hz: float = 200.0,
+                      pre_s: float = 0.02, post_s: float | None = None,
+                      jacobian: str = "exact", source: str = "log") -> bool:
+    """Compile the residual and Jacobian programs that :func:`fit_output_error` will use on
+    ``log``, without running them (``ident.core.aot``'s ``warm``).
+
+    For a worker thread started before the fit's inputs exist: the programs depend only on
+    the shapes of the windows (the log's reversals, padded to :data:`WINDOW_QUANTUM` and
+    :data:`COUNT_QUANTUM`) and on the structure and collection PD, not on the parameter
+    values, so ``params`` may be the nominal ones the inverse model starts from. A fit whose
+    windows come out with other shapes compiles its own programs, as without the warm-up.
+    Returns whether both programs were compiled here; never raises for a log the fit would
+    refuse (the fit raises then).
+    """
+    try:
+        if isinstance(structure, str):
+            structure = OE_STRUCTURES[structure]
+        info = collector_info(log.meta, source) if info is None else info
+        plant = _fit_plant(plant, params, structure)
+        data, _ = oe_data_from_log(log, params, info, cutoff_hz=cutoff_hz, pre_s=pre_s,
+                                   post_s=post_s, source=source)
+        k = np.ones(len(structure.fitted))
+        a = _fit_args(params, plant, data, k, 0.0 * k, 0.0 * k)
+        key = _info_key(info)
+        u = jnp.asarray(np.zeros(len(structure.fitted)))
+        rj = _res_jac_exact if jacobian == "exact" else _res_jac_fd
+        return bool(rj.warm(structure, key, u, a) & _res.warm(structure, key, u, a))
+    except (ValueError, KeyError, TypeError):
+        return False
+
+
 @exported_jit(static_argnames=("law", "substeps", "info_key"))
 def _rollout_jit(law, substeps, info_key, params, plant, data):
     struct = OEStructure("rollout", law, ("screw_width",), substeps)
@@ -1036,3 +1088,10 @@ def rollout_compiled(struct: OEStructure, params: Params, plant: PlantConfig,
     controller and shape (the structure's name and fitted parameters do not enter)."""
     return _rollout_jit(struct.friction_law, struct.substeps, _info_key(info), params, plant,
                         data)
+
+
+def warm_rollout(struct: OEStructure, params: Params, plant: PlantConfig,
+                 info: CollectorInfo, data: OEData) -> bool:
+    """Compile :func:`rollout_compiled`'s program for these inputs without running it."""
+    return _rollout_jit.warm(struct.friction_law, struct.substeps, _info_key(info), params,
+                             plant, data)

@@ -40,8 +40,11 @@ from ctrl.sysid.output_error import (
     replay_log,
     reversal_samples,
     rollout_compiled,
+    warm_output_error,
+    warm_rollout,
     windows_of,
 )
+from ident.core.aot import warm_in_background
 from ident.model.params import Params
 
 __all__ = ["STRUCTURES", "START_VALUES", "SimValidation", "ReversalRun", "simulate_validation",
@@ -116,6 +119,52 @@ def _reversal_mask(speed, fs, half_s):
     return mask
 
 
+def _validation_inputs(log, params: Params, plant: PlantConfig, info: CollectorInfo,
+                       source: str):
+    """(signals, k0, data, structure) of :func:`simulate_validation`: one window from the
+    first sample after the settling where every screw turns faster than 15 rad/s."""
+    sig = replay_log(log, params, info, source=source)
+    fast = np.all(np.abs(sig.screw_speed) >= 15.0, axis=1)
+    cand = np.nonzero(fast[SETTLE:])[0]
+    if not cand.size:
+        raise ValueError(f"{source}: no sample where every screw turns faster than 15 rad/s")
+    k0 = SETTLE + int(cand[0])
+    data = windows_of(sig, [k0], [sig.u.shape[0] - k0], pad=False)
+    struct = OEStructure("validation", plant.friction_law, ("screw_width",), plant.substeps)
+    return sig, k0, data, struct
+
+
+def _warm(log, structure: str, nominal: Params, prep, info: CollectorInfo,
+          oe_options: dict, source: str) -> None:
+    """Compile the programs of :func:`identify_reversals`' later stages (the output-error
+    residual and Jacobian on the training cycles, the validation rollouts of the held-out
+    ones) from the log and the nominal parameters, without running them; for the warm-up
+    thread (:func:`ident.core.aot.warm_in_background`), while the inverse model is fitted.
+    The programs depend on the shapes of the windows, which come from the log and the
+    geometry (the nominal one is the one the fit keeps); a fit that needs others compiles
+    them itself. Quietly does nothing for a log the stages refuse (they raise then)."""
+    n_cyc = log.cycles()
+    hold = prep.holdout_cycles
+    if n_cyc - hold < 1:
+        return
+    train = log.slice_cycles(0, n_cyc - hold) if hold else log
+    st: OEStructure = OE_STRUCTURES[structure]
+    opts = {k: v for k, v in oe_options.items() if k in ("cutoff_hz", "pre_s", "post_s",
+                                                        "jacobian")}
+    warm_output_error(train, nominal, model_plant(nominal, info, st.friction_law, st.substeps),
+                      st, info=info, source=source, **opts)
+    if not hold:
+        return
+    held = log.slice_cycles(n_cyc - hold, n_cyc)
+    for law, sub in (("smooth", 6), (st.friction_law, st.substeps)):
+        plant = model_plant(nominal, info, law, sub)
+        try:
+            _, _, data, struct = _validation_inputs(held, nominal, plant, info, source)
+        except ValueError:
+            return
+        warm_rollout(struct, nominal, plant, info, data)
+
+
 def simulate_validation(log, params: Params, plant: PlantConfig, info: CollectorInfo,
                         name: str, *, torque_gain=None, source: str = "log") -> SimValidation:
     """Free-run simulation of ``log`` (one rollout from its first fast sample to its end).
@@ -128,15 +177,8 @@ def simulate_validation(log, params: Params, plant: PlantConfig, info: Collector
         torque_gain: (3,) gains the measured torques are divided by (default ones).
         source: how errors name the log.
     """
-    sig = replay_log(log, params, info, source=source)
-    fast = np.all(np.abs(sig.screw_speed) >= 15.0, axis=1)
-    cand = np.nonzero(fast[SETTLE:])[0]
-    if not cand.size:
-        raise ValueError(f"{source}: no sample where every screw turns faster than 15 rad/s")
-    k0 = SETTLE + int(cand[0])
+    sig, k0, data, struct = _validation_inputs(log, params, plant, info, source)
     n = sig.u.shape[0]
-    data = windows_of(sig, [k0], [n - k0], pad=False)
-    struct = OEStructure("validation", plant.friction_law, ("screw_width",), plant.substeps)
     u_sim = np.asarray(rollout_compiled(struct, params, plant.replace(params=params), info,
                                         data))[0]
     d = sig.delay
@@ -228,6 +270,11 @@ def identify_reversals(log, *, structure: str = "stribeck", nominal: Params | No
     prep = ident.PrepConfig() if prep is None else prep
     timings, notes = {}, []
     info = collector_info(log.meta, source)
+    if structure != "smooth" and "data" not in (oe_options or {}):
+        # the output error's and the validation's programs compile in the warm-up thread
+        # while this one replays the log and fits the inverse model
+        warm_in_background(_warm, log, structure, nominal, prep, info, oe_options or {},
+                           source)
     t0 = time.perf_counter()
     say("replay")
     sig = replay_log(log, nominal, info, source=source)

@@ -36,13 +36,45 @@ def check_target(out: Path, force: bool) -> None:
     check_run_dir(out, force, "pipeline.json", SCHEMA, "hipsim pipeline")
 
 
-def _stage_label(label: str, say: Callable[[str], None]) -> None:
-    """An identification stage starts: mark it for the compile profile; say the long ones."""
+def _stage_label(label: str, say: Callable[[str], None], warm: Callable[[], None]) -> None:
+    """An identification stage starts: mark it for the compile profile; say the long ones;
+    at the output error, queue the comparison's warm-up (after the output error's own)."""
     from ident.core.compile_profile import mark
 
     mark(f"identify: {label}")
     if label.startswith(("replay", "output error", "validation by")):
         say(f"      {label}")
+    if label.startswith("output error"):
+        warm()
+
+
+def _warm_comparison(cfg: PipelineConfig) -> None:
+    """Queue the comparison's compile (:func:`ctrl.compare.warm_comparison`) in the warm-up
+    thread, once: its programs depend on the rig, the profile, the design's static part and
+    the number of draws, all set by the configuration, not on the identified values (the
+    nominal parameters stand in for them)."""
+    import ident
+    from ctrl.compare import warm_comparison
+    from ctrl.compare.variants import DEFAULT_VARIANTS
+    from ctrl.control.gains import design_gains
+    from ctrl.rig.sensors import SensorConfig
+    from ident.core.aot import warm_in_background
+
+    c = cfg.control
+    plant = _true_plant(cfg)
+    profile = ident.builtin_profile(c.profile)
+    nominal = ident.default_params()
+
+    def job():
+        design = design_gains(nominal, bandwidth_hz=c.bandwidth_hz, damping=c.damping,
+                              delay_samples=cfg.generate.delay, profile=profile)
+        variants = tuple(DEFAULT_VARIANTS) + (("augmented-lugre-oracle",)
+                                              if plant.friction_law == "lugre" else ())
+        warm_comparison(nominal, plant, profile, n_cycles=c.cycles, seed=c.seed,
+                        design=design, sensor_cfg=SensorConfig.default(),
+                        n_draws=c.uncertainty_samples, variants=variants)
+
+    warm_in_background(job)
 
 
 def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<defaults>",
@@ -98,6 +130,13 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
             f"derivatives "
             f"{cfg.identify.derivatives} at {fc_text}, "
             f"{cfg.identify.holdout_cycles} held-out cycles")
+        warmed: list[bool] = []
+
+        def warm_once():
+            if not warmed:
+                warmed.append(True)
+                _warm_comparison(cfg)
+
         ident_run = identify_rig_log(
             tmp / "data" / "log.csv", solvers=methods, prep=PrepConfig(
                 derivatives=cfg.identify.derivatives, cutoff_hz=cfg.identify.cutoff_hz,
@@ -107,7 +146,8 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
                 torque_gains=cfg.identify.torque_gains,
                 torque_calibration_std=cfg.identify.torque_calibration_std),
             prior_rel_std=cfg.identify.prior_rel_std or None, structure=cfg.identify.model,
-            progress=lambda label: _stage_label(label, say))
+            progress=lambda label: _stage_label(label, say, warm_once))
+        warm_once()  # a fit without output error: the comparison compiles beside the report
         mark("identify: writing the report and figures")
         status = write_identify_run(ident_run, tmp / "identify")
         if status.get("params") is not None:

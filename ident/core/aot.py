@@ -37,10 +37,14 @@ from pathlib import Path
 import jax
 import numpy as np
 
-__all__ = ["ENV_EXPORT", "exported_jit", "export_dir", "source_digest"]
+__all__ = ["ENV_EXPORT", "ENV_WARM", "exported_jit", "export_dir", "source_digest",
+           "warm_in_background"]
 
 ENV_EXPORT = "HIPSIM_EXPORT"
 """``off`` (also 0, no, false): every :func:`exported_jit` function is a plain ``jax.jit``."""
+ENV_WARM = "HIPSIM_WARM"
+"""``off`` (also 0, no, false): :func:`warm_in_background` does nothing (the baseline of the
+warm-ups in ``benchmarks/bench_pipeline.py``; results are the same either way)."""
 _OFF = ("0", "off", "no", "false", "none")
 _PACKAGES = ("ident", "ctrl")
 _digest_lock = threading.Lock()
@@ -128,43 +132,124 @@ def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = ()):
     memo: dict = {}
     lock = threading.Lock()
     qual = f"{fn.__module__}.{fn.__qualname__}"
+    # signature -> Event of a compile that :func:`warm` runs now (set when it ends): a call
+    # with that signature waits for it instead of compiling the same program beside it
+    inflight: dict = {}
 
-    @functools.wraps(fn)
-    def call(*args, **kwargs):
-        folder = export_dir()
+    def signature(args, kwargs):
+        """(key, leaves, treedef, passed, stat), or None inside another trace."""
         values = sig.bind(*args, **kwargs).arguments  # defaults left to the function
         passed = tuple(n for n in names if n in values)
         dyn = [values[n] for n in passed if n not in static]
         stat = tuple((n, values[n]) for n in passed if n in static)
         leaves, treedef = jax.tree_util.tree_flatten(dyn)
-        if folder is None or any(isinstance(v, jax.core.Tracer) for v in leaves):
-            return jitted(*args, **kwargs)
+        if any(isinstance(v, jax.core.Tracer) for v in leaves):
+            return None
         specs = tuple(_spec(v) for v in leaves)
-        key = (passed, treedef, specs, stat)
+        return (passed, treedef, specs, stat), leaves, treedef, passed, stat
+
+    def program(folder, key, treedef, passed, stat):
+        """The exported program of ``key`` (loaded or made once), or None: a plain jit."""
         with lock:
-            prog = memo.get(key)
-            if prog is None:
-                # the signature by value (pickle: exact floats and arrays, functions by
-                # their qualified name); what does not pickle (a lambda, a local function)
-                # and a lambda or nested function itself, which is not one name per
-                # program, are kept in memory only, as jax.jit does
-                try:
-                    sig_bytes = pickle.dumps((passed, treedef, specs, stat), protocol=4)
-                except Exception:  # noqa: BLE001  (pickle raises several kinds)
-                    sig_bytes = None
-                prog = None if (sig_bytes is None or "<" in qual) else _load_or_export(
-                    folder, sig_bytes, qual, fn, passed, static, stat, treedef, specs)
-                memo[key] = prog
+            if key in memo:  # made, or None: a plain jit (not asked again)
+                return memo[key]
+            # the signature by value (pickle: exact floats and arrays, functions by
+            # their qualified name); what does not pickle (a lambda, a local function)
+            # and a lambda or nested function itself, which is not one name per
+            # program, are kept in memory only, as jax.jit does
+            try:
+                sig_bytes = pickle.dumps(key, protocol=4)
+            except Exception:  # noqa: BLE001  (pickle raises several kinds)
+                sig_bytes = None
+            prog = None if (sig_bytes is None or "<" in qual) else _load_or_export(
+                folder, sig_bytes, qual, fn, passed, static, stat, treedef, key[2])
+            memo[key] = prog
+        return prog
+
+    @functools.wraps(fn)
+    def call(*args, **kwargs):
+        folder = export_dir()
+        if folder is None and not inflight:
+            return jitted(*args, **kwargs)
+        got = signature(args, kwargs)
+        if got is None:
+            return jitted(*args, **kwargs)
+        key, leaves, treedef, passed, stat = got
+        ev = inflight.get(key)
+        if ev is not None:
+            ev.wait()
+        prog = None if folder is None else program(folder, key, treedef, passed, stat)
         if prog is None:
             return jitted(*args, **kwargs)
         run, out_tree = prog
         return jax.tree_util.tree_unflatten(out_tree, run(*leaves))
 
+    def warm(*args, **kwargs) -> bool:
+        """Compile the program of these arguments' signature without running it.
+
+        For a worker thread that prepares a program while the caller's thread does other
+        work: a later call with the same signature (shapes, dtypes, static values; the
+        values of the arrays do not matter) finds the program compiled, and a call that
+        comes while the compile runs waits for it. It compiles what the call would: the
+        exported program or the plain jit. Returns False where nothing was compiled (inside
+        another trace, the signature compiled or being compiled already, or a failure: the
+        call then reports it as it would without the warm-up).
+        """
+        got = signature(args, kwargs)
+        if got is None:
+            return False
+        key, leaves, treedef, passed, stat = got
+        with lock:
+            if key in inflight or key in warmed:
+                return False
+            ev = inflight[key] = threading.Event()
+        try:
+            folder = export_dir()
+            prog = None if folder is None else program(folder, key, treedef, passed, stat)
+            if prog is None:
+                jitted.lower(*args, **kwargs).compile()
+            else:
+                prog[0].lower(*leaves).compile()
+            warmed.add(key)
+            return True
+        except Exception:  # noqa: BLE001  (the call itself raises it, with its context)
+            return False
+        finally:
+            ev.set()
+            with lock:
+                inflight.pop(key, None)
+
+    warmed: set = set()
     call.jitted = jitted
+    call.warm = warm
     # programs made so far (the tests' "no recompilation" checks): one per signature kept
     # here, plus those the plain jit made
     call._cache_size = lambda: sum(v is not None for v in memo.values()) + jitted._cache_size()
     return call
+
+
+_warm_lock = threading.Lock()
+_warm_pool: list = []
+
+
+def warm_in_background(fn, *args, **kwargs):
+    """Run ``fn(*args, **kwargs)`` (a warm-up: it compiles programs with :func:`exported_jit`'s
+    ``warm`` and returns nothing the caller needs) in this process's warm-up thread.
+
+    XLA compiles outside the GIL, so on a machine with a core to spare a program is compiled
+    there while the caller traces, compiles or computes something else; the caller's later
+    call of the same program waits for that compile instead of repeating it. One worker
+    thread, first come first served. Returns the ``concurrent.futures.Future`` (its
+    exceptions are the warm-up's, never the caller's), or None with ``HIPSIM_WARM=off``.
+    """
+    if (os.environ.get(ENV_WARM) or "").strip().lower() in _OFF:
+        return None
+    with _warm_lock:
+        if not _warm_pool:
+            from concurrent.futures import ThreadPoolExecutor
+
+            _warm_pool.append(ThreadPoolExecutor(1, thread_name_prefix="hipsim-warm"))
+        return _warm_pool[0].submit(fn, *args, **kwargs)
 
 
 def _load_or_export(folder: Path, sig_bytes, qual, fn, names, static, stat, treedef, specs):

@@ -331,3 +331,41 @@ def test_cli_refuses_existing_output_and_reads_plain_params(tmp_path, capsys, re
     assert (tmp_path / "compare" / "torque.png").read_bytes() == b"old"
     text = X.format_comparison(result[0])
     assert all(v in text for v in VARIANTS) and "short of the goal" in text
+
+
+def _programs():
+    return tuple(f._cache_size() for f in (CMP._variants_init, CMP._variants_chunk,
+                                           CMP._lanes_init, CMP._lanes_chunk,
+                                           CMP._mismatch_arrays))
+
+
+@pytest.mark.slow
+def test_the_warm_up_compiles_what_a_later_comparison_runs(setup, result):
+    """warm_comparison on the nominal parameters and their design, before any
+    identification, makes the programs of a comparison of other parameters (their own
+    design, three draws: a signature no other test uses) so that the run compiles none."""
+    import dataclasses
+
+    identified, plant, profile, design = setup
+    nominal = ident.default_params()
+    before = _programs()
+    assert X.warm_comparison(nominal, plant, profile, n_cycles=1, n_draws=3,
+                             design=design_gains(nominal, profile=profile),
+                             variants=VARIANTS)
+    warmed = _programs()
+    assert warmed[2:4] != before[2:4]  # the lanes of 3 + 2 Params: new programs
+    draws = jax.tree.map(lambda *xs: jnp.stack(xs), identified, identified, identified)
+    res = X.run_comparison(identified, plant, profile, n_cycles=1, design=design,
+                           cov_draws=draws, variants=VARIANTS)
+    assert _programs() == warmed
+    np.testing.assert_allclose(res.metrics["augmented-friction"].rms_deg,
+                               result[0].metrics["augmented-friction"].rms_deg, rtol=1e-6)
+    # the gains are data of the programs, not constants compiled into them: doubled gains
+    # run in the same programs and, quasi-statically (error ~ torque error / K_p), about
+    # halve the plain PD's tracking error
+    stiff = dataclasses.replace(design, kp=2 * design.kp, kd=2 * design.kd)
+    res2 = X.run_comparison(identified, plant, profile, n_cycles=1, design=stiff,
+                            cov_draws=draws, variants=VARIANTS)
+    assert _programs() == warmed
+    ratio = _rms(res2, "plain-pd") / _rms(res, "plain-pd")
+    assert 0.3 < ratio < 0.8, ratio

@@ -139,3 +139,89 @@ def test_a_program_jax_export_refuses_stays_a_plain_jit_and_is_not_tried_again(c
     assert "refused" in pickle.loads(marker.read_bytes())
     g = aot.exported_jit(_qr_solve)  # another process's view: the marker is read, no export
     assert np.array_equal(g(a, b), f.jitted(a, b))
+
+
+class _Compiles:
+    """Counts XLA backend compiles (JAX's monitoring events) while it is entered."""
+
+    def __init__(self):
+        self.n = 0
+        self.on = False
+        jax.monitoring.register_event_duration_secs_listener(self._listen)
+
+    def _listen(self, event, duration, **kwargs):
+        if self.on and event == "/jax/core/compile/backend_compile_duration":
+            self.n += 1
+
+    def __enter__(self):
+        self.n, self.on = 0, True
+        return self
+
+    def __exit__(self, *exc):
+        self.on = False
+
+
+def _rollout(x, a, steps):
+    """A scan whose compile takes a noticeable time (unrolled), for the warm-up tests."""
+    def body(c, _):
+        c = jnp.tanh(c @ c.T * 1e-3 + a) + jnp.sin(c)
+        return c, jnp.sum(c)
+
+    return jax.lax.scan(body, x, None, length=steps, unroll=40)[1]
+
+
+@pytest.mark.parametrize("export,steps", [("on", 80), ("off", 90)])
+def test_warm_compiles_without_running_and_the_call_compiles_nothing(cache, monkeypatch,
+                                                                     export, steps):
+    # (a step count of its own per case: JAX keeps compiled programs per process)
+    monkeypatch.setenv("HIPSIM_EXPORT", export)
+    f = aot.exported_jit(_rollout, static_argnames=("steps",))
+    x = jnp.asarray(np.full((8, 8), 0.1))
+    counter = _Compiles()
+    with counter:
+        assert f.warm(jnp.zeros((8, 8)), 0.5, steps=steps)  # other values, one signature
+    assert counter.n >= 1
+    assert not f.warm(x, 0.25, steps=steps)  # compiled already: nothing to do
+    with counter:
+        got = f(x, 0.25, steps=steps)
+    assert counter.n == 0
+    assert np.array_equal(got, jax.jit(_rollout, static_argnames=("steps",))(x, 0.25,
+                                                                             steps=steps))
+    # a weakly typed array (jnp.full of a Python float) is another signature, as under jit
+    assert f.warm(jnp.full((8, 8), 0.1), 0.25, steps=steps)
+    with counter:
+        f(x, 0.25, steps=steps + 1)  # another static value: another program, compiled by
+    assert counter.n >= 1  # the call
+
+
+def test_a_call_during_the_warm_up_waits_for_its_compile(cache):
+    import threading
+    import time
+
+    f = aot.exported_jit(_rollout, static_argnames=("steps",))
+    x = jnp.asarray(np.full((8, 8), 0.1))
+    counter = _Compiles()
+    with counter:
+        t = threading.Thread(target=f.warm, args=(x, 0.5), kwargs={"steps": 400})
+        t.start()
+        time.sleep(0.05)  # the compile of 400 steps unrolled by 40 takes far longer
+        got = f(x, 0.5, steps=400)
+        t.join()
+    assert counter.n == 1  # one compile, in the warm-up thread; the call waited for it
+    assert np.array_equal(got, f.jitted(x, 0.5, steps=400))
+
+
+def test_warm_is_a_no_op_inside_a_trace_or_on_bad_input_and_can_be_switched_off(
+        cache, monkeypatch):
+    f = aot.exported_jit(_poly, static_argnames=("power",))
+    p = {"a": jnp.asarray(2.0), "b": jnp.zeros(3)}
+    assert not jax.jit(lambda x: jnp.asarray(f.warm(p, x, 2)))(np.zeros(3)).shape
+    with pytest.raises(TypeError):  # the call raises what the warm-up kept quiet about
+        assert not f.warm(p, "not an array", 2)
+        f(p, "not an array", 2)
+    ran = []
+    monkeypatch.setenv("HIPSIM_WARM", "off")
+    assert aot.warm_in_background(ran.append, 1) is None and ran == []
+    monkeypatch.setenv("HIPSIM_WARM", "on")
+    aot.warm_in_background(ran.append, 1).result()
+    assert ran == [1]

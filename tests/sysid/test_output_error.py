@@ -222,3 +222,22 @@ def test_reference_rates_from_the_profile_or_sixth_order_differences():
     # a logged reference that is not the named profile's (another phase) is differenced
     shifted = dataclasses.replace(log, ref_q=np.roll(q, 7, axis=0))
     assert oe.reference_rates(shifted)[1] == "differences"
+
+
+@pytest.mark.slow
+def test_the_warm_up_compiles_what_the_reversal_stages_run(rig_log, monkeypatch):
+    """The warm-up of identify_reversals (from the log and the nominal parameters, before
+    the inverse model is fitted) compiles the output error's residual and Jacobian and the
+    validation rollouts with the signatures the stages then use: they compile none."""
+    from ctrl.sysid import reversal
+
+    monkeypatch.setenv("HIPSIM_WARM", "off")  # the warm-up runs here, not in its thread
+    log, _ = rig_log
+    info = oe.collector_info(log.meta)
+    progs = (oe._res, oe._res_jac_exact, oe._rollout_jit)
+    reversal._warm(log, "stribeck", ident.default_params(), ident.PrepConfig(), info, {},
+                   "log")
+    warmed = tuple(f._cache_size() for f in progs)
+    run = identify_reversals(log, structure="stribeck", solvers=["wls"])
+    assert run.oe.code == IdentCode.SUCCESS, run.oe.message
+    assert tuple(f._cache_size() for f in progs) == warmed
