@@ -181,7 +181,7 @@ def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = ()):
         prog = None if folder is None else program(folder, key, treedef, passed, stat)
         if prog is None:
             return jitted(*args, **kwargs)
-        run, out_tree = prog
+        run, out_tree, _ = prog
         return jax.tree_util.tree_unflatten(out_tree, run(*leaves))
 
     def warm(*args, **kwargs) -> bool:
@@ -192,8 +192,9 @@ def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = ()):
         values of the arrays do not matter) finds the program compiled, and a call that
         comes while the compile runs waits for it. It compiles what the call would: the
         exported program or the plain jit. Returns False where nothing was compiled (inside
-        another trace, the signature compiled or being compiled already, or a failure: the
-        call then reports it as it would without the warm-up).
+        another trace, the signature compiled or being compiled already, an exported program
+        read from its file (an earlier process compiled it: the compile cache holds it), or
+        a failure: the call then reports it as it would without the warm-up).
         """
         got = signature(args, kwargs)
         if got is None:
@@ -208,6 +209,11 @@ def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = ()):
             prog = None if folder is None else program(folder, key, treedef, passed, stat)
             if prog is None:
                 jitted.lower(*args, **kwargs).compile()
+            elif prog[2]:
+                # read from its file: an earlier process compiled it, so the compile cache
+                # has it and the call's lookup is all that is left (a warm-up would only
+                # move that lookup into this thread, beside the caller's work)
+                return False
             else:
                 prog[0].lower(*leaves).compile()
             warmed.add(key)
@@ -264,7 +270,7 @@ def _load_or_export(folder: Path, sig_bytes, qual, fn, names, static, stat, tree
             if blob.get("refused"):
                 return None  # an earlier process found it cannot be exported
             exp = jax.export.deserialize(bytearray(blob["exported"]))
-            return jax.jit(exp.call), blob["out_tree"]
+            return jax.jit(exp.call), blob["out_tree"], True
         except Exception:  # noqa: BLE001  (a damaged or foreign file: trace again)
             pass
     stat_d = dict(stat)
@@ -291,7 +297,7 @@ def _load_or_export(folder: Path, sig_bytes, qual, fn, names, static, stat, tree
         _write(folder, path, {"refused": f"{type(err).__name__}: {str(err)[:200]}"})
         return None
     _write(folder, path, {"exported": blob, "out_tree": out_tree[0]})
-    return jax.jit(exp.call), out_tree[0]
+    return jax.jit(exp.call), out_tree[0], False
 
 
 def _write(folder: Path, path: Path, record: dict) -> None:

@@ -225,3 +225,28 @@ def test_warm_is_a_no_op_inside_a_trace_or_on_bad_input_and_can_be_switched_off(
     monkeypatch.setenv("HIPSIM_WARM", "on")
     aot.warm_in_background(ran.append, 1).result()
     assert ran == [1]
+
+
+def test_a_warm_up_of_a_program_an_earlier_process_compiled_does_nothing(tmp_path, cache):
+    mod = tmp_path / "warmmod.py"
+    mod.write_text(textwrap.dedent('''
+        import jax.numpy as jnp
+        import ident
+        from ident.core.aot import exported_jit
+
+        @exported_jit
+        def thrice(x):
+            return 3.0 * jnp.cos(x)
+
+        if __name__ == "__main__":
+            print(thrice.warm(jnp.asarray(0.3)), repr(float(thrice(jnp.asarray(0.3))[()])))
+    '''))
+
+    def run():
+        return subprocess.run([sys.executable, str(mod)], check=True, capture_output=True,
+                              text=True).stdout.split()
+
+    first, second = run(), run()
+    assert first[0] == "True" and second[0] == "False"  # compiled, then only looked up
+    assert first[1] == second[1]  # the same program's result (XLA's cosine, within ulps
+    assert abs(float(first[1]) - 3.0 * np.cos(0.3)) < 1e-15  # of libm's)
