@@ -613,6 +613,12 @@ def rollout(struct: OEStructure, params: Params, plant: PlantConfig, info: Colle
     kp, kd = jnp.asarray(info.kp), jnp.asarray(info.kd)
     dt = info.dt
     lugre = struct.friction_law == "lugre"
+    # an exact zero that depends on the fitted values (positive and finite), added to each
+    # window's start state: forward mode then finds every carry of the scan depending on
+    # them from the first step and transforms the loop body once, instead of once per round
+    # of its fixpoint (the Jacobian's tracing 2.1 -> 1.4 s on the default windows, values
+    # identical bit for bit)
+    dep = 0.0 * sum(_get(params, plant, n) for n in struct.fitted)
 
     def window(q0, qd0, tp, vel, pending, th_ref, thd_ref, load):
         th0, thd0 = screw_state(params, q0, qd0)
@@ -632,6 +638,7 @@ def rollout(struct: OEStructure, params: Params, plant: PlantConfig, info: Colle
             return (q1, qd1, z1, cs1, pend1), u
 
         init = (q0, qd0, z0, CollectState(theta_prev=tp, vel=vel), pending)
+        init = jax.tree.map(lambda v: v + dep, init)
         _, u = lax.scan(step, init, (th_ref, thd_ref, load))
         return u
 
