@@ -236,9 +236,11 @@ def _get(params: Params, plant: PlantConfig, name):
 
 
 def parameter_value(params: Params, plant: PlantConfig, name: str) -> float:
-    """The value of an output-error parameter name (:class:`OEStructure`) in the model."""
-    _parse_entry(name)
-    return float(_get(params, plant, name))
+    """The value of an output-error parameter name (:class:`OEStructure`) in the model
+    (read on the host: no program is compiled for it)."""
+    field, index, home = _parse_entry(name)
+    v = np.asarray(getattr(params if home == "params" else plant, field), dtype=np.float64)
+    return float(v[index] if index is not None else (v.flat[0] if v.ndim else v))
 
 
 def _set(params: Params, plant: PlantConfig, names, values):
@@ -932,7 +934,8 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
     unknown = [n for n in list(prior) + list(start) if n not in names]
     if unknown:
         raise ValueError(f"fit_output_error: prior/start for parameters not fitted: {unknown}")
-    start_all = {n: float(start.get(n, _get(params, plant, n))) for n in names}
+    start_all = {n: float(start[n]) if n in start else parameter_value(params, plant, n)
+                 for n in names}
     bad = {n: v for n, v in start_all.items() if not v > 0}
     if bad:
         raise ValueError(f"fit_output_error: start values must be > 0 (the fit works on their "
@@ -1054,14 +1057,16 @@ def _fit_args(params: Params, plant: PlantConfig, data: OEData, scale, prior_mea
 def warm_output_error(log, params: Params, plant: PlantConfig, structure: OEStructure | str,
                       *, info: CollectorInfo | None = None, cutoff_hz: float = 200.0,
                       pre_s: float = 0.02, post_s: float | None = None,
-                      jacobian: str = "exact", source: str = "log") -> bool:
+                      jacobian: str = "exact", data: OEData | None = None,
+                      source: str = "log") -> bool:
     """Compile the residual and Jacobian programs that :func:`fit_output_error` will use on
     ``log``, without running them (``ident.core.aot``'s ``warm``).
 
     For a worker thread started before the fit's inputs exist: the programs depend only on
     the shapes of the windows (the log's reversals, padded to :data:`WINDOW_QUANTUM` and
     :data:`COUNT_QUANTUM`) and on the structure and collection PD, not on the parameter
-    values, so ``params`` may be the nominal ones the inverse model starts from. A fit whose
+    values, so ``params`` may be the nominal ones the inverse model starts from; ``data``:
+    the fit's windows, where the caller has them (else they are made from ``log``). A fit whose
     windows come out with other shapes compiles its own programs, as without the warm-up.
     Returns whether both programs were compiled here; never raises for a log the fit would
     refuse (the fit raises then).
@@ -1071,8 +1076,9 @@ def warm_output_error(log, params: Params, plant: PlantConfig, structure: OEStru
             structure = OE_STRUCTURES[structure]
         info = collector_info(log.meta, source) if info is None else info
         plant = _fit_plant(plant, params, structure)
-        data, _ = oe_data_from_log(log, params, info, cutoff_hz=cutoff_hz, pre_s=pre_s,
-                                   post_s=post_s, source=source)
+        if data is None:
+            data, _ = oe_data_from_log(log, params, info, cutoff_hz=cutoff_hz, pre_s=pre_s,
+                                       post_s=post_s, source=source)
         k = np.ones(len(structure.fitted))
         a = _fit_args(params, plant, data, k, 0.0 * k, 0.0 * k)
         key = _info_key(info)

@@ -37,6 +37,7 @@ from ctrl.sysid.output_error import (
     OEStructure,
     collector_info,
     fit_output_error,
+    oe_data_from_log,
     replay_log,
     reversal_samples,
     rollout_compiled,
@@ -134,35 +135,62 @@ def _validation_inputs(log, params: Params, plant: PlantConfig, info: CollectorI
     return sig, k0, data, struct
 
 
-def _warm(log, structure: str, nominal: Params, prep, info: CollectorInfo,
-          oe_options: dict, source: str) -> None:
-    """Compile the programs of :func:`identify_reversals`' later stages (the output-error
-    residual and Jacobian on the training cycles, the validation rollouts of the held-out
-    ones) from the log and the nominal parameters, without running them; for the warm-up
-    thread (:func:`ident.core.aot.warm_in_background`), while the inverse model is fitted.
-    The programs depend on the shapes of the windows, which come from the log and the
-    geometry (the nominal one is the one the fit keeps); a fit that needs others compiles
-    them itself. Quietly does nothing for a log the stages refuse (they raise then)."""
+_KINEMATIC_FIELDS = ("lever_length", "platform_radius", "base_radius", "heights",
+                     "screw_lead")
+"""The Params fields the output error's windows depend on (the replay and the log's gait
+state use the kinematics alone): windows made with one Params serve another that agrees on
+these (the inverse model fits none of them)."""
+
+
+def _same_kinematics(a: Params, b: Params) -> bool:
+    return a.conv == b.conv and all(
+        np.array_equal(np.asarray(getattr(a, f)), np.asarray(getattr(b, f)))
+        for f in _KINEMATIC_FIELDS)
+
+
+def _training_windows(log, structure: str, nominal: Params, prep, info: CollectorInfo,
+                      oe_options: dict, source: str):
+    """(the training cycles, their output-error windows with the nominal kinematics), or
+    None where the log does not give them (the output-error stage then raises as it
+    would without them)."""
     n_cyc = log.cycles()
     hold = prep.holdout_cycles
     if n_cyc - hold < 1:
-        return
+        return None
     train = log.slice_cycles(0, n_cyc - hold) if hold else log
+    opts = {k: v for k, v in oe_options.items() if k in ("cutoff_hz", "pre_s", "post_s")}
+    try:
+        data, _ = oe_data_from_log(train, nominal, info, source=source, **opts)
+    except ValueError:
+        return None
+    return train, data
+
+
+def _warm(train, data, log, structure: str, nominal: Params, prep, info: CollectorInfo,
+          oe_options: dict, source: str) -> None:
+    """Compile the programs of :func:`identify_reversals`' later stages (the output-error
+    residual and Jacobian on the training windows, the validation rollouts of the held-out
+    cycles) from the log and the nominal parameters, without running them; for the warm-up
+    thread (:func:`ident.core.aot.warm_in_background`), while the inverse model is fitted.
+    The programs depend on the shapes of the windows, which come from the log and the
+    kinematics (those of the nominal parameters, which the inverse model keeps); a stage
+    that needs other programs compiles them itself. Quietly does nothing for a log the
+    stages refuse (they raise then)."""
     st: OEStructure = OE_STRUCTURES[structure]
-    opts = {k: v for k, v in oe_options.items() if k in ("cutoff_hz", "pre_s", "post_s",
-                                                        "jacobian")}
+    opts = {k: v for k, v in oe_options.items() if k == "jacobian"}
     warm_output_error(train, nominal, model_plant(nominal, info, st.friction_law, st.substeps),
-                      st, info=info, source=source, **opts)
+                      st, info=info, data=data, source=source, **opts)
+    n_cyc, hold = log.cycles(), prep.holdout_cycles
     if not hold:
         return
     held = log.slice_cycles(n_cyc - hold, n_cyc)
     for law, sub in (("smooth", 6), (st.friction_law, st.substeps)):
         plant = model_plant(nominal, info, law, sub)
         try:
-            _, _, data, struct = _validation_inputs(held, nominal, plant, info, source)
+            _, _, vdata, struct = _validation_inputs(held, nominal, plant, info, source)
         except ValueError:
             return
-        warm_rollout(struct, nominal, plant, info, data)
+        warm_rollout(struct, nominal, plant, info, vdata)
 
 
 def simulate_validation(log, params: Params, plant: PlantConfig, info: CollectorInfo,
@@ -270,11 +298,16 @@ def identify_reversals(log, *, structure: str = "stribeck", nominal: Params | No
     prep = ident.PrepConfig() if prep is None else prep
     timings, notes = {}, []
     info = collector_info(log.meta, source)
+    windows = None
     if structure != "smooth" and "data" not in (oe_options or {}):
-        # the output error's and the validation's programs compile in the warm-up thread
-        # while this one replays the log and fits the inverse model
-        warm_in_background(_warm, log, structure, nominal, prep, info, oe_options or {},
-                           source)
+        # the training windows first (they need the kinematics only), so that the output
+        # error's and the validation's programs compile in the warm-up thread while this
+        # one replays the log and fits the inverse model
+        windows = _training_windows(log, structure, nominal, prep, info, oe_options or {},
+                                    source)
+        if windows is not None:
+            warm_in_background(_warm, *windows, log, structure, nominal, prep, info,
+                               oe_options or {}, source)
     t0 = time.perf_counter()
     say("replay")
     sig = replay_log(log, nominal, info, source=source)
@@ -326,8 +359,11 @@ def identify_reversals(log, *, structure: str = "stribeck", nominal: Params | No
                         cov=np.asarray(main.cov)[np.ix_(kidx, kidx)])
         say(f"output error ({structure})")
         t0 = time.perf_counter()
+        opts = dict(oe_options or {})
+        if windows is not None and _same_kinematics(p1, nominal):
+            opts["data"] = windows[1]  # the windows made before, with the same kinematics
         oe = fit_output_error(train, p1, plant, st, info=info, prior=prior, start=start,
-                              nuisance=nuis, source=source, **(oe_options or {}))
+                              nuisance=nuis, source=source, **opts)
         timings["output_error"] = time.perf_counter() - t0
         params, plant = oe.params, oe.plant
         notes.append(f"output error ({structure}): {oe.message}; {oe.n_windows} windows")

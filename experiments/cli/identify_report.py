@@ -167,7 +167,7 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
     from ident.fit.solvers import LeastSquares
     from ident.logs.runlog import RunLog, read_log
     from ident.model.params_io import params_from_json_dict
-    from ident.model.regressor import predict_torque
+    from ident.model.regressor import predict_torque_chunked
     from ident.workflow.prepare import PrepConfig
 
     say = progress or (lambda _label: None)
@@ -255,8 +255,8 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
             else:
                 nom = ident.default_params() if nominal is None else nominal
                 data = run.data
-                tau_pm = np.asarray(predict_torque(model_params(plant), data.q,
-                                                   data.qd, data.qdd, data.load))
+                tau_pm = predict_torque_chunked(model_params(plant), data.q, data.qd,
+                                                data.qdd, data.load)
                 structural = identify(data._replace(tau=tau_pm), LeastSquares(), spec=spec,
                                       nominal=nom).theta
                 truth = {m: truth_rows(run.fits[m], true, structural) for m in run.methods}

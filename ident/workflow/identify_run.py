@@ -35,7 +35,7 @@ from ident.model.regressor import (
     linear_coords,
     model_spec,
     nonlinear_values,
-    predict_torque,
+    predict_torque_chunked,
 )
 from ident.model.transmission import lead_per_radian
 from ident.workflow.cutoff import CutoffChoice, select_cutoff
@@ -231,7 +231,8 @@ def validate_fit(fit: FitResult, data: IdentData, t, name: str,
     Returns:
         :class:`Validation`.
     """
-    pred = np.asarray(predict_torque(fit.params, data.q, data.qd, data.qdd, data.load))
+    # in the fixed-size chunks of the fit's own prediction: one program for every set
+    pred = predict_torque_chunked(fit.params, data.q, data.qd, data.qdd, data.load)
     tau = np.asarray(data.tau)
     r = tau - pred
     rms = np.sqrt(np.mean(r**2, axis=0))

@@ -235,8 +235,20 @@ def test_the_warm_up_compiles_what_the_reversal_stages_run(rig_log, monkeypatch)
     log, _ = rig_log
     info = oe.collector_info(log.meta)
     progs = (oe._res, oe._res_jac_exact, oe._rollout_jit)
-    reversal._warm(log, "stribeck", ident.default_params(), ident.PrepConfig(), info, {},
-                   "log")
+    nominal = ident.default_params()
+    train, data = reversal._training_windows(log, "stribeck", nominal, ident.PrepConfig(),
+                                             info, {}, "log")
+    # the windows depend on the kinematics alone: other inertias and friction give the same
+    # arrays bit for bit (so the fit may take the ones made before its inverse model)
+    other = nominal.replace(lever_mass=2 * nominal.lever_mass,
+                            screw_coulomb=3 * nominal.screw_coulomb)
+    assert reversal._same_kinematics(other, nominal)
+    again, _ = oe.oe_data_from_log(train, other, info)
+    for a, b in zip(data, again, strict=True):
+        assert np.array_equal(np.asarray(a), np.asarray(b))
+    assert not reversal._same_kinematics(nominal.replace(lever_length=1.01 * nominal.lever_length),
+                                         nominal)
+    reversal._warm(train, data, log, "stribeck", nominal, ident.PrepConfig(), info, {}, "log")
     warmed = tuple(f._cache_size() for f in progs)
     run = identify_reversals(log, structure="stribeck", solvers=["wls"])
     assert run.oe.code == IdentCode.SUCCESS, run.oe.message
