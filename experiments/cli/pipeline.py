@@ -38,7 +38,7 @@ def check_target(out: Path, force: bool) -> None:
 
 def _stage_label(label: str, say: Callable[[str], None], warm: Callable[[], None]) -> None:
     """An identification stage starts: mark it for the compile profile; say the long ones;
-    at the output error, queue the comparison's warm-up (after the output error's own)."""
+    at the output error, start the comparison's warm-up."""
     from ident.core.compile_profile import mark
 
     mark(f"identify: {label}")
@@ -49,10 +49,13 @@ def _stage_label(label: str, say: Callable[[str], None], warm: Callable[[], None
 
 
 def _warm_comparison(cfg: PipelineConfig) -> None:
-    """Queue the comparison's compile (:func:`ctrl.compare.warm_comparison`) in the warm-up
-    thread, once: its programs depend on the rig, the profile, the design's static part and
-    the number of draws, all set by the configuration, not on the identified values (the
-    nominal parameters stand in for them)."""
+    """Start the comparison's compile (:func:`ctrl.compare.warm_comparison`) in a warm-up
+    thread of its own: its programs depend on the rig, the profile, the design's static part
+    and the number of draws, all set by the configuration, not on the identified values (the
+    nominal parameters stand in for them). Started at the output error (whose compute
+    leaves a core free), not at the start of the run: there, alternating cold runs gave
+    29.5-31.5 s against 30.8-32.9 s (the early compiles slow the generation and the inverse
+    model down by more than they save)."""
     import ident
     from ctrl.compare import warm_comparison
     from ctrl.compare.variants import DEFAULT_VARIANTS
@@ -74,7 +77,7 @@ def _warm_comparison(cfg: PipelineConfig) -> None:
                         design=design, sensor_cfg=SensorConfig.default(),
                         n_draws=c.uncertainty_samples, variants=variants)
 
-    warm_in_background(job)
+    warm_in_background(job, lane="warm-compare")
 
 
 def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<defaults>",

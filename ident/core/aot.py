@@ -235,27 +235,31 @@ def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = ()):
 
 
 _warm_lock = threading.Lock()
-_warm_pool: list = []
+_warm_pools: dict = {}
 
 
-def warm_in_background(fn, *args, **kwargs):
+def warm_in_background(fn, *args, lane: str = "warm", **kwargs):
     """Run ``fn(*args, **kwargs)`` (a warm-up: it compiles programs with :func:`exported_jit`'s
     ``warm`` and returns nothing the caller needs) in this process's warm-up thread.
 
     XLA compiles outside the GIL, so on a machine with a core to spare a program is compiled
     there while the caller traces, compiles or computes something else; the caller's later
     call of the same program waits for that compile instead of repeating it. One worker
-    thread, first come first served. Returns the ``concurrent.futures.Future`` (its
-    exceptions are the warm-up's, never the caller's), or None with ``HIPSIM_WARM=off``.
+    thread per ``lane`` (its name), first come first served within a lane: warm-ups needed
+    in that order share a lane, independent ones may take their own. Returns the
+    ``concurrent.futures.Future`` (its exceptions are the warm-up's, never the caller's),
+    or None with ``HIPSIM_WARM=off``.
     """
     if (os.environ.get(ENV_WARM) or "").strip().lower() in _OFF:
         return None
     with _warm_lock:
-        if not _warm_pool:
+        pool = _warm_pools.get(lane)
+        if pool is None:
             from concurrent.futures import ThreadPoolExecutor
 
-            _warm_pool.append(ThreadPoolExecutor(1, thread_name_prefix="hipsim-warm"))
-        return _warm_pool[0].submit(fn, *args, **kwargs)
+            pool = _warm_pools[lane] = ThreadPoolExecutor(
+                1, thread_name_prefix=f"hipsim-{lane}")
+        return pool.submit(fn, *args, **kwargs)
 
 
 def _load_or_export(folder: Path, sig_bytes, qual, fn, names, static, stat, treedef, specs):

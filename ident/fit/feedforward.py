@@ -12,7 +12,7 @@ import numpy as np
 from ident.core.atomic import atomic_write_text
 from ident.model.params import Params
 from ident.model.profiles import Profile
-from ident.model.regressor import predict_torque
+from ident.model.regressor import predict_torque_chunked
 from ident.model.workspace import WorkspaceError, check_workspace
 
 __all__ = ["FEEDFORWARD_HEADER", "feedforward_table"]
@@ -56,7 +56,7 @@ def feedforward_table(params: Params, profile: Profile, n_phase: int, path,
     rep = check_workspace(params, q, what=f"profile {profile.name!r}")
     if not rep.ok:
         raise WorkspaceError(rep.message)
-    tau = np.asarray(predict_torque(params, q, qd, qdd, load))
+    tau = predict_torque_chunked(params, q, qd, qdd, load)  # the fit's program
     q, load = np.asarray(q), np.asarray(load)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")

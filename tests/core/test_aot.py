@@ -227,6 +227,20 @@ def test_warm_is_a_no_op_inside_a_trace_or_on_bad_input_and_can_be_switched_off(
     assert ran == [1]
 
 
+def test_warm_up_lanes_are_threads_of_their_own(monkeypatch):
+    import threading
+
+    monkeypatch.delenv("HIPSIM_WARM", raising=False)
+    gate = threading.Event()
+    blocked = aot.warm_in_background(gate.wait, 10.0, lane="test-a")
+    queued = aot.warm_in_background(lambda: "after", lane="test-a")  # first come, first served
+    other = aot.warm_in_background(threading.current_thread, lane="test-b")
+    assert other.result(timeout=10.0).name.startswith("hipsim-test-b")  # not held by lane a
+    assert not queued.done()
+    gate.set()
+    assert blocked.result(timeout=10.0) and queued.result(timeout=10.0) == "after"
+
+
 def test_a_warm_up_of_a_program_an_earlier_process_compiled_does_nothing(tmp_path, cache):
     mod = tmp_path / "warmmod.py"
     mod.write_text(textwrap.dedent('''
