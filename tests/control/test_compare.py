@@ -349,9 +349,10 @@ def test_the_warm_up_compiles_what_a_later_comparison_runs(setup, result):
     identified, plant, profile, design = setup
     nominal = ident.default_params()
     before = _programs()
-    assert X.warm_comparison(nominal, plant, profile, n_cycles=1, n_draws=3,
-                             design=design_gains(nominal, profile=profile),
-                             variants=VARIANTS)
+    # (what it returns, whether it compiled each program itself, depends on the tests that
+    # ran before: a program another worker of the session exported is only looked up)
+    X.warm_comparison(nominal, plant, profile, n_cycles=1, n_draws=3,
+                      design=design_gains(nominal, profile=profile), variants=VARIANTS)
     warmed = _programs()
     assert warmed[2:4] != before[2:4]  # the lanes of 3 + 2 Params: new programs
     draws = jax.tree.map(lambda *xs: jnp.stack(xs), identified, identified, identified)

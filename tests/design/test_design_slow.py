@@ -41,18 +41,19 @@ def test_exact_gradient_matches_finite_differences(setup):
     z = z.at[3:9].multiply(3.0)  # larger motion: some constraints active
     lam = jnp.full((3 * cfg.grid, len(CONSTRAINT_NAMES)), 5.0)
     per = jnp.asarray(1000.0 * cfg.period * cfg.cycles / cfg.grid)
+    # one program for the value, its gradient and the constraints (jitted: op by op the
+    # objective takes 12 s to dispatch, compiled 3.5 s)
     vg = jax.jit(jax.value_and_grad(
-        lambda zz: objective(zz, lam, jnp.asarray(30.0), per, prob, lim, cfg, 1)[0]))
-    f0, g = vg(z)
-    # jitted: op by op the objective takes 12 s to dispatch, compiled 3.5 s
-    (_, (_, gcon)) = jax.jit(lambda zz: objective(zz, lam, jnp.asarray(30.0), per, prob, lim,
-                                                  cfg, 1))(z)
+        lambda zz: objective(zz, lam, jnp.asarray(30.0), per, prob, lim, cfg, 1), has_aux=True))
+    (f0, (_, gcon)), g = vg(z)
     # the augmented-Lagrangian term max(0, lam + mu g) is in play at some samples, not others
     active = np.asarray(lam + 30.0 * gcon > 0)
     assert np.isfinite(float(f0)) and active.any() and not active.all()
     h = 1e-6
-    fd = np.array([(float(vg(z.at[i].add(h))[0]) - float(vg(z.at[i].add(-h))[0])) / (2 * h)
-                   for i in range(z.shape[0])])
+    # the same program at the perturbed points (compiling the value alone would cost more
+    # than its 24 evaluations of well under a millisecond each)
+    fd = np.array([(float(vg(z.at[i].add(h))[0][0]) - float(vg(z.at[i].add(-h))[0][0]))
+                   / (2 * h) for i in range(z.shape[0])])
     # central differences: truncation ~ h^2 |f'''| and rounding ~ 1e-16 |f| / h ~ 1e-9 here;
     # 1e-5 relative to the largest component leaves room for the max() kinks of the penalty
     scale = np.max(np.abs(fd))

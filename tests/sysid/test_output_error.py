@@ -131,13 +131,16 @@ def test_rollout_at_the_truth_matches_the_replayed_command(rig_log):
     assert np.all(without_stribeck > 5 * at_truth), (without_stribeck, at_truth)
 
 
+_LEVELS = oe.OEStructure("levels", "smooth", tuple(f"screw_stribeck[{i}]" for i in range(3))
+                         + ("screw_stribeck_velocity",))
+
+
 @pytest.mark.slow
 def test_output_error_round_trip_from_a_perturbed_start(rig_log):
     log, plant = rig_log
     info = oe.collector_info(log.meta)
     pm = model_params(plant)
-    st = oe.OEStructure("levels", "smooth", tuple(f"screw_stribeck[{i}]" for i in range(3))
-                        + ("screw_stribeck_velocity",))
+    st = _LEVELS
     truth = np.r_[np.asarray(pm.screw_stribeck), float(pm.screw_stribeck_velocity)]
     start = dict(zip(st.fitted, truth * np.array([1.4, 0.7, 1.3, 0.6]), strict=True))
     fit = oe.fit_output_error(log, pm, model_plant(pm, info, "smooth"), st, info=info,
@@ -156,11 +159,12 @@ def test_a_non_finite_start_is_reported_as_diverged_never_nan(rig_log):
     log, plant = rig_log
     info = oe.collector_info(log.meta)
     pm = model_params(plant)
-    st = oe.OEStructure("coulomb", "smooth", ("screw_coulomb[0]",))
-    # a Coulomb level of 1e300 N m makes the model's accelerations overflow: the rollout and
-    # the initial cost are not finite
+    # the round trip's structure (its compiled programs serve): a Stribeck level of 1e300 N m
+    # makes the model's accelerations overflow, so the rollout and the initial cost are not
+    # finite
+    st = _LEVELS
     fit = oe.fit_output_error(log, pm, model_plant(pm, info, "smooth"), st, info=info,
-                              start={"screw_coulomb[0]": 1e300})
+                              start={"screw_stribeck[0]": 1e300})
     assert fit.code == IdentCode.DIVERGED, fit.message
     assert np.all(np.isfinite(fit.values)) and fit.values[0] == 1e300
     assert "diverged" in fit.message
@@ -225,31 +229,23 @@ def test_reference_rates_from_the_profile_or_sixth_order_differences():
 
 
 @pytest.mark.slow
-def test_the_warm_up_compiles_what_the_reversal_stages_run(rig_log, monkeypatch):
-    """The warm-up of identify_reversals (from the log and the nominal parameters, before
-    the inverse model is fitted) compiles the output error's residual and Jacobian and the
-    validation rollouts with the signatures the stages then use: they compile none."""
+def test_the_training_windows_depend_on_the_kinematics_alone(rig_log):
+    """identify_reversals makes the output error's windows with the nominal parameters before
+    the inverse model, for its warm-up and for the fit: other inertias and friction give the
+    same arrays bit for bit (hipsim identify's test checks the warm-up's programs are the
+    ones the stages call)."""
     from ctrl.sysid import reversal
 
-    monkeypatch.setenv("HIPSIM_WARM", "off")  # the warm-up runs here, not in its thread
     log, _ = rig_log
     info = oe.collector_info(log.meta)
-    progs = (oe._res, oe._res_jac_exact, oe._rollout_jit)
     nominal = ident.default_params()
     train, data = reversal._training_windows(log, "stribeck", nominal, ident.PrepConfig(),
                                              info, {}, "log")
-    # the windows depend on the kinematics alone: other inertias and friction give the same
-    # arrays bit for bit (so the fit may take the ones made before its inverse model)
     other = nominal.replace(lever_mass=2 * nominal.lever_mass,
                             screw_coulomb=3 * nominal.screw_coulomb)
     assert reversal._same_kinematics(other, nominal)
     again, _ = oe.oe_data_from_log(train, other, info)
     for a, b in zip(data, again, strict=True):
         assert np.array_equal(np.asarray(a), np.asarray(b))
-    assert not reversal._same_kinematics(nominal.replace(lever_length=1.01 * nominal.lever_length),
-                                         nominal)
-    reversal._warm(train, data, log, "stribeck", nominal, ident.PrepConfig(), info, {}, "log")
-    warmed = tuple(f._cache_size() for f in progs)
-    run = identify_reversals(log, structure="stribeck", solvers=["wls"])
-    assert run.oe.code == IdentCode.SUCCESS, run.oe.message
-    assert tuple(f._cache_size() for f in progs) == warmed
+    assert not reversal._same_kinematics(
+        nominal.replace(lever_length=1.01 * nominal.lever_length), nominal)
