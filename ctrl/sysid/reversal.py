@@ -178,10 +178,11 @@ def _warm(train, data, log, structure: str, nominal: Params, prep, info: Collect
     stages refuse (they raise then)."""
     st: OEStructure = OE_STRUCTURES[structure]
     opts = {k: v for k, v in oe_options.items() if k == "jacobian"}
-    warm_output_error(train, nominal, model_plant(nominal, info, st.friction_law, st.substeps),
-                      st, info=info, data=data, source=source, **opts)
+    compiled = warm_output_error(train, nominal, model_plant(nominal, info, st.friction_law,
+                                                            st.substeps),
+                                 st, info=info, data=data, source=source, **opts)
     n_cyc, hold = log.cycles(), prep.holdout_cycles
-    if not hold:
+    if not (hold and compiled):  # not compiled here: read from the cache, or compiled already
         return
     held = log.slice_cycles(n_cyc - hold, n_cyc)
     for law, sub in (("smooth", 6), (st.friction_law, st.substeps)):

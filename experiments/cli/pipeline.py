@@ -45,7 +45,10 @@ def _stage_label(label: str, say: Callable[[str], None], warm: Callable[[], None
     if label.startswith(("replay", "output error", "validation by")):
         say(f"      {label}")
     if label.startswith("output error"):
-        warm()
+        from ident.core.aot import export_dir, programs_made
+
+        if programs_made() or export_dir() is None:  # not when everything came from the cache
+            warm()
 
 
 def _warm_comparison(cfg: PipelineConfig) -> None:

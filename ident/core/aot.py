@@ -37,8 +37,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
-__all__ = ["ENV_EXPORT", "ENV_WARM", "exported_jit", "export_dir", "source_digest",
-           "warm_in_background"]
+__all__ = ["ENV_EXPORT", "ENV_WARM", "exported_jit", "export_dir", "programs_made",
+           "source_digest", "warm_in_background"]
 
 ENV_EXPORT = "HIPSIM_EXPORT"
 """``off`` (also 0, no, false): every :func:`exported_jit` function is a plain ``jax.jit``."""
@@ -236,6 +236,14 @@ def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = ()):
 
 _warm_lock = threading.Lock()
 _warm_pools: dict = {}
+_made = [0]
+
+
+def programs_made() -> int:
+    """Programs this process exported (traced, and so compiled, here) rather than read from
+    their files: 0 after a run whose programs all came from the cache of an earlier one,
+    where a warm-up has nothing left to do (callers skip optional ones then)."""
+    return _made[0]
 
 
 def warm_in_background(fn, *args, lane: str = "warm", **kwargs):
@@ -301,6 +309,8 @@ def _load_or_export(folder: Path, sig_bytes, qual, fn, names, static, stat, tree
         _write(folder, path, {"refused": f"{type(err).__name__}: {str(err)[:200]}"})
         return None
     _write(folder, path, {"exported": blob, "out_tree": out_tree[0]})
+    with _warm_lock:
+        _made[0] += 1
     return jax.jit(exp.call), out_tree[0], False
 
 
