@@ -246,14 +246,15 @@ def test_a_warm_up_of_a_program_an_earlier_process_compiled_does_nothing(tmp_pat
     mod.write_text(textwrap.dedent('''
         import jax.numpy as jnp
         import ident
-        from ident.core.aot import exported_jit
+        from ident.core.aot import exported_jit, programs_made
 
         @exported_jit
         def thrice(x):
             return 3.0 * jnp.cos(x)
 
         if __name__ == "__main__":
-            print(thrice.warm(jnp.asarray(0.3)), repr(float(thrice(jnp.asarray(0.3))[()])))
+            print(thrice.warm(jnp.asarray(0.3)), repr(float(thrice(jnp.asarray(0.3))[()])),
+                  programs_made())
     '''))
 
     def run():
@@ -262,5 +263,6 @@ def test_a_warm_up_of_a_program_an_earlier_process_compiled_does_nothing(tmp_pat
 
     first, second = run(), run()
     assert first[0] == "True" and second[0] == "False"  # compiled, then only looked up
+    assert first[2] == "1" and second[2] == "0"  # exported by the first process only
     assert first[1] == second[1]  # the same program's result (XLA's cosine, within ulps
     assert abs(float(first[1]) - 3.0 * np.cos(0.3)) < 1e-15  # of libm's)
