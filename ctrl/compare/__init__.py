@@ -10,6 +10,7 @@ _EXPORTS = {  # exported name: the module that defines it (imported on first use
     "UncertaintySpread": "ctrl.compare.comparison",
     "run_comparison": "ctrl.compare.comparison",
     "warm_comparison": "ctrl.compare.comparison",
+    "program_design": "ctrl.compare.comparison",
     "draws_from_covariance": "ctrl.compare.draws",
     "draws_from_fit": "ctrl.compare.draws",
     "load_identified": "ctrl.compare.draws",

@@ -44,7 +44,8 @@ from ident.model.profiles import Profile
 from ident.model.transmission import screw_jacobian
 from ident.model.workspace import check_workspace
 
-__all__ = ["UncertaintySpread", "ComparisonResult", "run_comparison", "warm_comparison"]
+__all__ = ["UncertaintySpread", "ComparisonResult", "run_comparison", "warm_comparison",
+           "program_design"]
 
 _CHUNK_MAX = 400  # samples per compiled chunk at most (progress granularity)
 
@@ -129,6 +130,26 @@ def _program_design(design: GainDesign) -> GainDesign:
     empty = np.zeros(0)
     return dataclasses.replace(design, kp=np.zeros(3), kd=np.zeros(3), mimo_radius_max=0.0,
                                **dict.fromkeys(_VERIFICATION, empty))
+
+
+def program_design(*, bandwidth_hz: float = 20.0, damping: float = 0.7, dt: float = 1e-3,
+                   delay_samples: int = 1, estimator_bandwidth_hz: float = 200.0,
+                   estimator_damping: float = 0.7, q0=None) -> GainDesign:
+    """What the compiled programs hold of a :func:`ctrl.control.gains.design_gains` design
+    with these arguments (:func:`_program_design` of it), without designing the gains: no
+    reflected inertia, no python-control (which imports matplotlib's pyplot: not in a
+    warm-up thread while the caller draws figures). For :func:`warm_comparison`."""
+    from ctrl.control.estimators import alpha_beta_gains
+
+    empty = np.zeros(0)
+    return GainDesign(
+        kp=np.zeros(3), kd=np.zeros(3), bandwidth_hz=float(bandwidth_hz),
+        damping=float(damping), dt=float(dt), delay_samples=int(delay_samples),
+        estimator=alpha_beta_gains(estimator_bandwidth_hz, estimator_damping, dt),
+        estimator_bandwidth_hz=float(estimator_bandwidth_hz),
+        estimator_damping=float(estimator_damping),
+        q0=np.zeros(3) if q0 is None else np.asarray(q0, dtype=float), mimo_radius_max=0.0,
+        **dict.fromkeys(_VERIFICATION, empty))
 
 
 def _gains_of(design: GainDesign) -> jax.Array:
@@ -409,7 +430,8 @@ def warm_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Pr
     identification ends: the programs depend on the shapes of the parameters, the number of
     draws, the rig, the profile and the design's static part (rate, delay, estimator,
     bandwidth), not on the identified values or the gains (data), so ``identified`` and
-    ``design`` may be the nominal ones. ``n_draws`` stands for a ``cov_draws`` of that many
+    ``design`` may be the nominal ones (or ``design`` :func:`program_design`, which needs no
+    python-control). ``n_draws`` stands for a ``cov_draws`` of that many
     draws (0: none). A later :func:`run_comparison` with other shapes compiles its own.
     Returns whether every program was compiled here; raises as :func:`run_comparison`.
     """

@@ -60,9 +60,8 @@ def _warm_comparison(cfg: PipelineConfig) -> None:
     29.5-31.5 s against 30.8-32.9 s (the early compiles slow the generation and the inverse
     model down by more than they save)."""
     import ident
-    from ctrl.compare import warm_comparison
+    from ctrl.compare import program_design, warm_comparison
     from ctrl.compare.variants import DEFAULT_VARIANTS
-    from ctrl.control.gains import design_gains
     from ctrl.rig.sensors import SensorConfig
     from ident.core.aot import warm_in_background
 
@@ -72,8 +71,10 @@ def _warm_comparison(cfg: PipelineConfig) -> None:
     nominal = ident.default_params()
 
     def job():
-        design = design_gains(nominal, bandwidth_hz=c.bandwidth_hz, damping=c.damping,
-                              delay_samples=cfg.generate.delay, profile=profile)
+        # the static part of the design the compare stage makes (design_gains with these
+        # arguments); python-control (and with it pyplot) stays out of this thread
+        design = program_design(bandwidth_hz=c.bandwidth_hz, damping=c.damping,
+                                delay_samples=cfg.generate.delay)
         variants = tuple(DEFAULT_VARIANTS) + (("augmented-lugre-oracle",)
                                               if plant.friction_law == "lugre" else ())
         warm_comparison(nominal, plant, profile, n_cycles=c.cycles, seed=c.seed,

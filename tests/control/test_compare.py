@@ -370,3 +370,20 @@ def test_the_warm_up_compiles_what_a_later_comparison_runs(setup, result):
     assert _programs() == warmed
     ratio = _rms(res2, "plain-pd") / _rms(res, "plain-pd")
     assert 0.3 < ratio < 0.8, ratio
+
+
+def test_the_program_design_is_what_the_programs_hold_of_a_designed_one():
+    """warm_comparison's cheap stand-in (no reflected inertia, no python-control) is, as the
+    programs see it, the design_gains design: equal static keys and equal pickles (the
+    exported programs' file names), so a warm-up with it compiles the compare stage's."""
+    import pickle
+
+    design = design_gains(ident.default_params(), bandwidth_hz=25.0, damping=0.6,
+                          delay_samples=2, profile=ident.iso14242_walking())
+    cheap = X.program_design(bandwidth_hz=25.0, damping=0.6, delay_samples=2)
+    a = CMP._Static(("plain-pd",), CMP._program_design(design))
+    b = CMP._Static(("plain-pd",), cheap)
+    assert a == b and hash(a) == hash(b) and pickle.dumps(a) == pickle.dumps(b)
+    other = CMP._Static(("plain-pd",), X.program_design(bandwidth_hz=20.0, damping=0.6,
+                                                        delay_samples=2))
+    assert other != a  # the bandwidth is static: another program
