@@ -1068,8 +1068,9 @@ def warm_output_error(log, params: Params, plant: PlantConfig, structure: OEStru
     values, so ``params`` may be the nominal ones the inverse model starts from; ``data``:
     the fit's windows, where the caller has them (else they are made from ``log``). A fit whose
     windows come out with other shapes compiles its own programs, as without the warm-up.
-    Returns whether both programs were compiled here; never raises for a log the fit would
-    refuse (the fit raises then).
+    Returns whether it compiled either program here (False: both compiled or compiling
+    already, or read from the cache of an earlier process); never raises for a log the fit
+    would refuse (the fit raises then).
     """
     try:
         if isinstance(structure, str):
@@ -1084,7 +1085,9 @@ def warm_output_error(log, params: Params, plant: PlantConfig, structure: OEStru
         key = _info_key(info)
         u = jnp.asarray(np.zeros(len(structure.fitted)))
         rj = _res_jac_exact if jacobian == "exact" else _res_jac_fd
-        return bool(rj.warm(structure, key, u, a) & _res.warm(structure, key, u, a))
+        jac = rj.warm(structure, key, u, a)
+        res = _res.warm(structure, key, u, a)  # (the fit may be compiling it already)
+        return jac or res
     except (ValueError, KeyError, TypeError):
         return False
 
