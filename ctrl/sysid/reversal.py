@@ -266,7 +266,7 @@ class ReversalRun(NamedTuple):
 def identify_reversals(log, *, structure: str = "stribeck", nominal: Params | None = None,
                        prep=None, solvers=None, oe_options: dict | None = None,
                        inverse_options: dict | None = None, progress=None,
-                       source: str | None = None) -> ReversalRun:
+                       source: str | None = None, on_inverse=None) -> ReversalRun:
     """Identify a log with the reversal friction (stages in the module docstring).
 
     Args:
@@ -280,6 +280,9 @@ def identify_reversals(log, *, structure: str = "stribeck", nominal: Params | No
             ``prior_rel_std``, ``extra_validation``).
         progress: called with a stage label.
         source: how errors name the log.
+        on_inverse: called with the inverse model's
+            :class:`~ident.workflow.identify_run.IdentifyRun` as soon as it is fitted, before
+            the output error (e.g. to draw its validation figure meanwhile).
 
     Raises:
         ValueError: unknown structure, no controller information in the sidecar, a replay
@@ -324,6 +327,8 @@ def identify_reversals(log, *, structure: str = "stribeck", nominal: Params | No
         prep, torque_gains=False, torque_calibration_std=0.0), solvers=solvers, source=source,
         progress=say, **(inverse_options or {}))
     timings["inverse"] = time.perf_counter() - t0
+    if on_inverse is not None:
+        on_inverse(run)
     main = run.fits[run.methods[0]]
     p1 = main.params
     n_cyc = int(run.config["log_cycles"])

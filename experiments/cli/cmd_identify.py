@@ -215,7 +215,7 @@ def run(args) -> int:
                                structure=args.model,
                                prior_rel_std=_prior(args.prior_rel_std),
                                validation_profile=validation_profile, progress=progress,
-                               source=str(log_path))
+                               source=str(log_path), draw_ahead=True)
     finally:
         if bar is not None:
             bar.close()

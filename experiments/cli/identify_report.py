@@ -132,7 +132,7 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
                      validation_cycles: int = 2, validation_seed: int = 1,
                      structure: str = "smooth",
                      progress: Callable[[str], None] | None = None,
-                     source: str | None = None) -> IdentifyRun:
+                     source: str | None = None, draw_ahead: bool = False) -> IdentifyRun:
     """:func:`ident.workflow.identify_run.identify_log` with the simulator's extras.
 
     Args:
@@ -152,6 +152,8 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
         progress: called with a short label before each stage.
         source: how a RunLog passed as ``log`` is named in the report (default its path
             for a path, else "RunLog"), e.g. the file an edited table was read from.
+        draw_ahead: draw ``validation.png`` in a worker thread while the output error runs,
+            for a caller that writes the run with :func:`write_identify_run` next (the CLI).
 
     Returns:
         :class:`~ident.workflow.identify_run.IdentifyRun` with the validation run last in
@@ -218,7 +220,8 @@ def identify_rig_log(log, *, solvers: Sequence | None = None, prep=None,
             log, structure=structure, nominal=nominal, prep=prep, solvers=solvers,
             inverse_options={"model": model, "prior_rel_std": prior_rel_std,
                              "extra_validation": extra}, progress=say,
-            source=source or "RunLog")
+            source=source or "RunLog",
+            on_inverse=_draw_validation_ahead if draw_ahead else None)
         if true is not None:
             try:
                 tplant, _ = plant_of(log.meta, true)
@@ -696,7 +699,37 @@ def _reversal_zoom(v, i: int, rates, half_s: float = 0.06):
     return float(v.t[int(np.argmax(r))]), "largest residual (no rate in the log)"
 
 
-def _plot(run: IdentifyRun, path: Path) -> None:
+_AHEAD: dict = {}  # id(validation sets) -> (those sets, Future of validation.png's bytes)
+
+
+def _draw_validation_ahead(run: IdentifyRun) -> None:
+    """Draw ``validation.png`` of ``run`` (the inverse model, before the output error) in the
+    worker thread, while the output error computes: the figure shows the inverse model's
+    validation sets only, which the final run keeps as they are. :func:`write_identify_run`
+    takes the bytes when its run holds the same sets, before it draws anything else (so no
+    two threads draw at once)."""
+    import io
+
+    def draw() -> bytes:
+        buf = io.BytesIO()
+        _plot(run, buf)
+        return buf.getvalue()
+
+    _AHEAD.clear()  # one figure ahead at most: the next write takes it or none does
+    _AHEAD[id(run.validation)] = (run.validation, _background().submit(draw))
+
+
+def _drawn_ahead(run: IdentifyRun) -> bytes | None:
+    got = _AHEAD.pop(id(run.validation), None)
+    if got is None or got[0] is not run.validation:
+        return None
+    try:
+        return got[1].result()
+    except Exception:  # noqa: BLE001  (drawn again here, where an error is reported)
+        return None
+
+
+def _plot(run: IdentifyRun, path) -> None:
     """validation.png: per screw the measured and predicted torque of each validation set,
     the residual beneath it, and a zoom of +-60 ms on one reversal of the held-out set."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -781,6 +814,7 @@ def write_identify_run(run: IdentifyRun, out_dir, force: bool = False) -> dict:
     status: dict = {}
 
     def fill(tmp: Path) -> None:
+        ahead = _drawn_ahead(run)  # first: the worker's drawing ends before any other starts
         for k, m in enumerate(run.methods):
             targets = [tmp / f"fit_{m}.json"] + ([tmp / "params.json"] if k == 0 else [])
             for tgt in targets:
@@ -804,7 +838,10 @@ def write_identify_run(run: IdentifyRun, out_dir, force: bool = False) -> dict:
                 rv.reversal_json(run.reversal), indent=2, allow_nan=False) + "\n",
                 encoding="utf-8")
         (tmp / "report.md").write_text(report, encoding="utf-8")
-        _plot(run, tmp / "validation.png")
+        if ahead is not None:
+            (tmp / "validation.png").write_bytes(ahead)
+        else:
+            _plot(run, tmp / "validation.png")
         cfg = {**run.config, "timings_s": run.timings,
                "exports": {k: ("written" if v is None else v) for k, v in status.items()},
                "results": {m: _result_summary(run, m) for m in run.methods}}

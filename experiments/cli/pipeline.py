@@ -153,7 +153,7 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
                 torque_gains=cfg.identify.torque_gains,
                 torque_calibration_std=cfg.identify.torque_calibration_std),
             prior_rel_std=cfg.identify.prior_rel_std or None, structure=cfg.identify.model,
-            progress=lambda label: _stage_label(label, say, warm_once))
+            progress=lambda label: _stage_label(label, say, warm_once), draw_ahead=True)
         warm_once()  # a fit without output error: the comparison compiles beside the report
         mark("identify: writing the report and figures")
         status = write_identify_run(ident_run, tmp / "identify")

@@ -94,3 +94,26 @@ def test_stribeck_needs_the_collection_pd(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "log.csv" in err and "extra.collector" in err
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.slow
+def test_the_validation_figure_drawn_during_the_output_error_is_the_one_written(rig_dir,
+                                                                             tmp_path):
+    """hipsim identify draws validation.png in a worker thread while the output error runs
+    (it shows the inverse model's validation sets, which the final run keeps): the file
+    written is that drawing, byte for byte what drawing it at the end gives."""
+    import io
+
+    from experiments.cli import identify_report as R
+
+    run = R.identify_rig_log(rig_dir / "log.csv", structure="auto", validation_profile=None,
+                             draw_ahead=True)
+    assert len(R._AHEAD) == 1  # drawn ahead, not yet taken
+    R.write_identify_run(run, tmp_path / "run")
+    assert not R._AHEAD  # taken by the write
+    buf = io.BytesIO()
+    R._plot(run, buf)
+    assert (tmp_path / "run" / "validation.png").read_bytes() == buf.getvalue()
+    # without draw_ahead nothing is drawn before the write
+    R.identify_rig_log(rig_dir / "log.csv", structure="auto", validation_profile=None)
+    assert not R._AHEAD
