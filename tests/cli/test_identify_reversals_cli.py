@@ -97,15 +97,18 @@ def test_stribeck_needs_the_collection_pd(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_the_validation_figure_drawn_during_the_output_error_is_the_one_written(rig_dir,
-                                                                             tmp_path):
+def test_the_validation_figure_drawn_during_the_output_error_is_the_one_written(
+        rig_dir, tmp_path, monkeypatch):
     """hipsim identify draws validation.png in a worker thread while the output error runs
     (it shows the inverse model's validation sets, which the final run keeps): the file
     written is that drawing, byte for byte what drawing it at the end gives."""
     import io
 
     from experiments.cli import identify_report as R
+    from ident.core import aot
 
+    # it draws ahead only in a process that compiles: make this one count as one
+    monkeypatch.setattr(aot, "_made", [aot._made[0] + 1])
     run = R.identify_rig_log(rig_dir / "log.csv", structure="auto", validation_profile=None,
                              draw_ahead=True)
     assert len(R._AHEAD) == 1  # drawn ahead, not yet taken
