@@ -55,10 +55,10 @@ def _warm_comparison(cfg: PipelineConfig) -> None:
     """Start the comparison's compile (:func:`ctrl.compare.warm_comparison`) in a warm-up
     thread of its own: its programs depend on the rig, the profile, the design's static part
     and the number of draws, all set by the configuration, not on the identified values (the
-    nominal parameters stand in for them). Started at the output error (whose compute
-    leaves a core free), not at the start of the run: there, alternating cold runs gave
-    29.5-31.5 s against 30.8-32.9 s (the early compiles slow the generation and the inverse
-    model down by more than they save)."""
+    nominal parameters stand in for them). Started at the output error, which in a first run
+    waits for its own compiles, not at the start of the run: there, alternating cold runs
+    gave 30.8-32.9 s against 29.5-31.5 s (the early compiles slow the generation and the
+    inverse model down by more than they save)."""
     import ident
     from ctrl.compare import program_design, warm_comparison
     from ctrl.compare.variants import DEFAULT_VARIANTS
