@@ -713,9 +713,9 @@ def _draw_validation_ahead(run: IdentifyRun) -> None:
     with the drawing beside it against 2.7 s without, for 0.9 s saved on the figures."""
     import io
 
-    from ident.core.aot import export_dir, programs_made
+    from ident.core.aot import compiling_here
 
-    if not programs_made() and export_dir() is not None:
+    if not compiling_here():
         return
 
     def draw() -> bytes:

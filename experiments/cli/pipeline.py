@@ -45,10 +45,7 @@ def _stage_label(label: str, say: Callable[[str], None], warm: Callable[[], None
     if label.startswith(("replay", "output error", "validation by")):
         say(f"      {label}")
     if label.startswith("output error"):
-        from ident.core.aot import export_dir, programs_made
-
-        if programs_made() or export_dir() is None:  # not when everything came from the cache
-            warm()
+        warm()
 
 
 def _warm_comparison(cfg: PipelineConfig) -> None:
@@ -140,7 +137,10 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
         warmed: list[bool] = []
 
         def warm_once():
-            if not warmed:
+            from ident.core.aot import compiling_here
+
+            # once; not where everything so far came from the cache (nothing to compile)
+            if not warmed and compiling_here():
                 warmed.append(True)
                 _warm_comparison(cfg)
 

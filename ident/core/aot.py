@@ -37,8 +37,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
-__all__ = ["ENV_EXPORT", "ENV_WARM", "exported_jit", "export_dir", "programs_made",
-           "source_digest", "warm_in_background"]
+__all__ = ["ENV_EXPORT", "ENV_WARM", "compiling_here", "exported_jit", "export_dir",
+           "programs_made", "source_digest", "warm_in_background"]
 
 ENV_EXPORT = "HIPSIM_EXPORT"
 """``off`` (also 0, no, false): every :func:`exported_jit` function is a plain ``jax.jit``."""
@@ -135,6 +135,7 @@ def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = ()):
     # signature -> Event of a compile that :func:`warm` runs now (set when it ends): a call
     # with that signature waits for it instead of compiling the same program beside it
     inflight: dict = {}
+    warmed: set = set()  # signatures warm() compiled
 
     def signature(args, kwargs):
         """(key, leaves, treedef, passed, stat), or None inside another trace."""
@@ -225,7 +226,6 @@ def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = ()):
             with lock:
                 inflight.pop(key, None)
 
-    warmed: set = set()
     call.jitted = jitted
     call.warm = warm
     # programs made so far (the tests' "no recompilation" checks): one per signature kept
@@ -244,6 +244,13 @@ def programs_made() -> int:
     their files: 0 after a run whose programs all came from the cache of an earlier one,
     where a warm-up has nothing left to do (callers skip optional ones then)."""
     return _made[0]
+
+
+def compiling_here() -> bool:
+    """Whether this process compiles its programs, so that an optional warm-up may pay: one
+    was exported here, or programs are not kept (no export folder: nothing tells). False
+    while every program so far came from an earlier process's files."""
+    return bool(_made[0]) or export_dir() is None
 
 
 def warm_in_background(fn, *args, lane: str = "warm", **kwargs):
