@@ -126,6 +126,47 @@ def main(argv: list[str] | None = None) -> int:
     return _guarded(args, silence)
 
 
+def entry() -> None:
+    """The ``hipsim`` console script and ``python -m experiments.cli``: :func:`main` on
+    ``sys.argv``, then :func:`exit_now` with its status (``main`` itself returns, for
+    callers in Python)."""
+    exit_now(main())
+
+
+def exit_now(code: int) -> None:
+    """End the process with status ``code`` without the interpreter's teardown.
+
+    A command's process holds a hundred-odd compiled programs, JAX's caches and the
+    traced functions; freeing them object by object at exit took 0.4-0.7 s of every
+    command. This does the part of the interpreter's exit that has effects and then leaves
+    with ``os._exit``: it joins the other threads as the interpreter would (``threading``'s
+    exit hooks: the thread pools, such as the warm-up lanes, end their work, so a compile
+    in flight finishes and is written to the compile cache), runs the ``atexit`` handlers
+    (the compile profile's file, JAX's clean-up, logging) and flushes stdout and stderr.
+    Where this Python lacks either hook it exits the usual way (``sys.exit``).
+    """
+    import atexit
+    import threading
+
+    join_threads = getattr(threading, "_shutdown", None)
+    run_handlers = getattr(atexit, "_run_exitfuncs", None)
+    if join_threads is None or run_handlers is None:
+        sys.exit(code)
+    _flush()
+    join_threads()
+    run_handlers()
+    _flush()
+    os._exit(code)
+
+
+def _flush() -> None:
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError, AttributeError):  # closed, or a closed pipe
+            pass
+
+
 EXIT_INTERNAL = 3
 """Exit status of an unexpected exception (a bug, not bad input; 2 is bad input)."""
 

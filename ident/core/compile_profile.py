@@ -5,7 +5,8 @@ and compile-cache loading, per jitted function, from JAX's own monitoring events
 them, at exit, as JSON lines to ``FILE`` (one object per event: ``event`` (trace / lower /
 compile / cache_load), ``fun`` (the jitted function's name; empty for a cache load, whose
 enclosing ``compile`` event names the program), ``start`` [s since the epoch],
-``duration`` [s]; then one ``{"event": "mark", "name": ..., "start": ...}`` per
+``duration`` [s], ``thread`` (the name of the Python thread that recorded it: the
+warm-ups' lanes are ``hipsim-<lane>_0``); then one ``{"event": "mark", "name": ..., "start": ...}`` per
 :func:`mark`). ``benchmarks/bench_pipeline.py`` reads them into its stage table.
 
 ``compile`` is XLA's backend compile, or the load of the compiled program when the persistent
@@ -17,6 +18,7 @@ from __future__ import annotations
 import atexit
 import json
 import os
+import threading
 import time
 
 __all__ = ["ENV_PROFILE", "install", "mark", "events", "summarise"]
@@ -39,7 +41,8 @@ def _listener(event: str, duration: float, **kwargs) -> None:
         return
     now = time.time()
     _LOG.append({"event": kind, "fun": str(kwargs.get("fun_name", "")),
-                 "start": now - float(duration), "duration": float(duration)})
+                 "start": now - float(duration), "duration": float(duration),
+                 "thread": threading.current_thread().name})
 
 
 def install(path: str | None = None) -> bool:
