@@ -6,8 +6,8 @@ them, at exit, as JSON lines to ``FILE`` (one object per event: ``event`` (trace
 compile / cache_load), ``fun`` (the jitted function's name; empty for a cache load, whose
 enclosing ``compile`` event names the program), ``start`` [s since the epoch],
 ``duration`` [s], ``thread`` (the name of the Python thread that recorded it: the
-warm-ups' lanes are ``hipsim-<lane>_0``); then one ``{"event": "mark", "name": ..., "start": ...}`` per
-:func:`mark`). ``benchmarks/bench_pipeline.py`` reads them into its stage table.
+warm-ups' lanes are ``hipsim-<lane>_0``); then one ``{"event": "mark", "name": ...,
+"start": ...}`` per :func:`mark`). ``benchmarks/bench_pipeline.py`` reads them into its stage table.
 
 ``compile`` is XLA's backend compile, or the load of the compiled program when the persistent
 cache holds it (then a ``cache_load`` event, with the load's time, falls inside it).
