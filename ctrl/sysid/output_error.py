@@ -41,8 +41,8 @@ into the intervals (:class:`Nuisance`), to first order.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
-from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -677,9 +677,45 @@ def _info_key(info: CollectorInfo):
     return key
 
 
+_JAXPRS: dict = {}
+_JAXPRS_LOCK = threading.Lock()
+_JAXPRS_KEPT = 16
+
+
+def _residual_jaxpr(struct, info_key, u, a):
+    """The residual's jaxpr for the shapes and dtypes of ``(u, a)`` (concrete arrays or the
+    tracers of an enclosing trace), traced once per process: the residual's program, its
+    Jacobian's and the forward differences' all evaluate this one jaxpr, so the rollout's
+    Python code is traced once rather than once per program (a cold first fit traced it
+    0.44 s for the residual and 1.07 s for the Jacobian; the Jacobian's trace of the jaxpr
+    takes 0.21 s, and the lowered programs are the same text). Threads that ask for the same
+    jaxpr wait for the first to trace it; the last :data:`_JAXPRS_KEPT` are kept."""
+    leaves, tree = jax.tree.flatten((u, a))
+    avals = tuple(jax.typeof(x) for x in leaves)
+    key = (struct, info_key, tree, tuple((v.shape, v.dtype, v.weak_type) for v in avals))
+    with _JAXPRS_LOCK:
+        got = _JAXPRS.get(key)
+        if got is None:
+            specs = [jax.ShapeDtypeStruct(v.shape, v.dtype, weak_type=v.weak_type)
+                     for v in avals]
+            got = jax.make_jaxpr(lambda *lv: _residual(
+                struct, _INFO[info_key], *jax.tree.unflatten(tree, lv)))(*specs)
+            while len(_JAXPRS) >= _JAXPRS_KEPT:
+                del _JAXPRS[next(iter(_JAXPRS))]
+            _JAXPRS[key] = got
+    return got
+
+
+def _residual_shared(struct, info_key, u, a):
+    """:func:`_residual` (with ``info = _INFO[info_key]``) through :func:`_residual_jaxpr`."""
+    from jax.extend.core import jaxpr_as_fun
+
+    return jaxpr_as_fun(_residual_jaxpr(struct, info_key, u, a))(*jax.tree.leaves((u, a)))[0]
+
+
 @exported_jit(static_argnames=("struct", "info_key"))
 def _res(struct, info_key, u, a):
-    return _residual(struct, _INFO[info_key], u, a)
+    return _residual_shared(struct, info_key, u, a)
 
 
 @exported_jit(static_argnames=("struct", "info_key"))
@@ -688,10 +724,9 @@ def _res_jac_exact(struct, info_key, u, a):
     (``jax.jacfwd``: the K tangents travel with the rollout). ``jax.linearize``, which
     optimistix's Gauss-Newton solvers use, stores every intermediate of the scans and took
     2.2x longer for one column than this for eight on the default windows."""
-    f = partial(_residual, struct, _INFO[info_key])
 
     def with_value(v):
-        r = f(v, a)
+        r = _residual_shared(struct, info_key, v, a)
         return r, r
 
     J, r = jax.jacfwd(with_value, has_aux=True)(u)
@@ -706,9 +741,8 @@ FD_STEP = 1e-6
 def _res_jac_fd(struct, info_key, u, a):
     """Residual and a forward-difference Jacobian (the MuJoCo sysid / BIRDy way): K + 1
     rollouts, vmapped."""
-    f = partial(_residual, struct, _INFO[info_key])
     pts = jnp.concatenate([u[None], u[None] + FD_STEP * jnp.eye(u.shape[0])], axis=0)
-    rs = jax.vmap(lambda v: f(v, a))(pts)
+    rs = jax.vmap(lambda v: _residual_shared(struct, info_key, v, a))(pts)
     return rs[0], ((rs[1:] - rs[0]) / FD_STEP).T
 
 
