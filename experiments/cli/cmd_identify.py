@@ -176,6 +176,7 @@ def _pct(a) -> str:
 def run(args) -> int:
     from experiments.cli.identify_report import check_run_dir, identify_rig_log, write_identify_run
     from ident.core.errors import check_output_location
+    from ident.core.runtime import import_in_background
     from ident.fit.solvers import solver_from_name
     from ident.logs.runlog import read_log, sidecar_path
 
@@ -207,6 +208,9 @@ def run(args) -> int:
     check_run_dir(Path(args.out), args.force)  # fail before the (long) fit
     check_output_location(args.out, "--out", is_dir=True)
     log = read_log(log_path, accept_edited_table=args.accept_edited_log)
+    # the derivative filters need scipy.signal (0.8-1.1 s to import): imported beside the
+    # first compiles (cold identify 15.7 -> 15.2 s, five alternating pairs, 2026-12-24)
+    import_in_background("scipy.signal")
     _check_simulator_entries(log, sidecar_path(log_path))
     try:
         # the path when it reads back unchanged: the report then names the file

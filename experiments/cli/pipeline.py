@@ -104,6 +104,7 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
     from experiments.cli.compare_report import write_comparison
     from experiments.cli.identify_report import identify_rig_log, write_identify_run
     from ident.core.compile_profile import mark
+    from ident.core.runtime import import_in_background
     from ident.core.version import software_version
     from ident.fit.export import feedforward_table
     from ident.workflow.prepare import PrepConfig
@@ -111,6 +112,9 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
     out = Path(out)
     check_target(out, force)
     preflight(cfg, source)
+    # the identification's derivative filters need scipy.signal (0.8-1.1 s to import):
+    # imported beside the generation's compiles instead of on the identification's path
+    import_in_background("scipy.signal")
     (out.parent if str(out.parent) else Path(".")).mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
     t_all = time.perf_counter()

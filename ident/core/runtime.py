@@ -12,7 +12,8 @@ from pathlib import Path
 from ident.core.xla_options import configure_small_loops
 
 __all__ = ["ENV_CACHE", "ENV_DEVICES", "compile_cache_dir", "configure",
-           "configure_host_devices", "enable_compile_cache", "host_devices_flag"]
+           "configure_host_devices", "enable_compile_cache", "host_devices_flag",
+           "import_in_background"]
 
 ENV_DEVICES = "HIPSIM_HOST_DEVICES"
 ENV_CACHE = "HIPSIM_COMPILE_CACHE"
@@ -110,3 +111,32 @@ def configure() -> None:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+
+
+def import_in_background(*modules: str):
+    """Import ``modules`` in a worker thread (``hipsim-import``) while the caller goes on.
+
+    For a command that will need a slow import later on its critical path (``scipy.signal``
+    takes 0.8-1.1 s: it imports most of scipy): the import's file reads and its extension
+    modules' loading then overlap the caller's XLA compiles, which run outside the GIL. The
+    caller's own ``import`` of the module waits for this one to finish. Call it after the
+    caller's module-level imports (nothing else should import the same packages from a
+    third thread meanwhile: Python resolves a concurrent circular import with a partly
+    initialised module). An import that fails here is left for the caller's own import to
+    report. Returns the thread (started; a daemon, so that a command that stops early on
+    bad input does not wait for it).
+    """
+    import importlib
+    import threading
+
+    def load() -> None:
+        for name in modules:
+            try:
+                importlib.import_module(name)
+            except Exception:  # noqa: BLE001  (the caller's own import reports it)
+                pass
+
+    t = threading.Thread(target=load, name="hipsim-import", daemon=True)
+    t.start()
+    return t
+
