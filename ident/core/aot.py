@@ -29,6 +29,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import inspect
+import io
 import os
 import pickle
 import threading
@@ -159,7 +160,7 @@ def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = ()):
             # and a lambda or nested function itself, which is not one name per
             # program, are kept in memory only, as jax.jit does
             try:
-                sig_bytes = pickle.dumps(key, protocol=4)
+                sig_bytes = _signature_bytes(key)
             except Exception:  # noqa: BLE001  (pickle raises several kinds)
                 sig_bytes = None
             prog = None if (sig_bytes is None or "<" in qual) else _load_or_export(
@@ -275,6 +276,19 @@ def warm_in_background(fn, *args, lane: str = "warm", **kwargs):
             pool = _warm_pools[lane] = ThreadPoolExecutor(
                 1, thread_name_prefix=f"hipsim-{lane}")
         return pool.submit(fn, *args, **kwargs)
+
+
+def _signature_bytes(key) -> bytes:
+    """The pickle of a signature without the pickler's memo, so that equal values give equal
+    bytes whether or not they share objects: with the memo, two ``Params`` holding one
+    ``Conventions`` object pickled differently from two holding equal copies, so a later
+    ``hipsim pipeline`` missed the comparison's five exported programs and traced them
+    again (2.7 s of its 12 s, with the compiled programs then found in the cache)."""
+    buf = io.BytesIO()
+    p = pickle.Pickler(buf, protocol=4)
+    p.fast = True  # no memo (a signature is a tree of values: nothing refers to itself)
+    p.dump(key)
+    return buf.getvalue()
 
 
 def _load_or_export(folder: Path, sig_bytes, qual, fn, names, static, stat, treedef, specs):

@@ -266,3 +266,28 @@ def test_a_warm_up_of_a_program_an_earlier_process_compiled_does_nothing(tmp_pat
     assert first[2] == "1" and second[2] == "0"  # exported by the first process only
     assert first[1] == second[1]  # the same program's result (XLA's cosine, within ulps
     assert abs(float(first[1]) - 3.0 * np.cos(0.3)) < 1e-15  # of libm's)
+
+
+def _norm_gap(a, b):
+    return jnp.sum((a.lever_length - b.lever_length) ** 2)
+
+
+def test_equal_statics_name_one_file_whether_or_not_they_share_objects(cache):
+    """Two Params that hold one Conventions object and two that hold equal copies are the
+    same signature: a later process (here a second wrapper, with a memo of its own) reads
+    the first one's file instead of exporting again (the pickle's memo once made them two
+    files, and a warm hipsim pipeline traced the comparison's programs again)."""
+    import dataclasses
+
+    from ident.model.params import default_params
+
+    p = default_params()
+    twin = dataclasses.replace(p, conv=dataclasses.replace(p.conv))
+    assert twin.conv == p.conv and twin.conv is not p.conv
+    first = aot.exported_jit(_norm_gap)
+    made = aot.programs_made()
+    assert float(first(p, p)) == 0.0  # the two arguments share one Conventions object
+    assert aot.programs_made() == made + 1 and len(list(cache.iterdir())) == 1
+    later = aot.exported_jit(_norm_gap)  # as in a new process: nothing in memory
+    assert float(later(p, twin)) == 0.0  # equal copies: the same file, read, not exported
+    assert aot.programs_made() == made + 1 and len(list(cache.iterdir())) == 1
