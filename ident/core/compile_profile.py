@@ -109,9 +109,10 @@ def summarise(evts: list[dict], t_end: float | None = None) -> dict[str, dict[st
     for e in timed:
         r = row(stage_of(e["start"]))
         if e["event"] == "compile":
-            # a compile event that contains a cache load is a load, not an XLA compile
-            inner = [c for c in loads if e["start"] - 1e-3 <= c["start"] <= e["start"]
-                     + e["duration"] + 1e-3]
+            # a compile event that contains a cache load of its own thread is a load, not an
+            # XLA compile (another thread's load may fall inside a long compile)
+            inner = [c for c in loads if c.get("thread") == e.get("thread")
+                     and e["start"] - 1e-3 <= c["start"] <= e["start"] + e["duration"] + 1e-3]
             if inner:
                 r["n_loaded"] += 1
                 r["cache_load"] += e["duration"]

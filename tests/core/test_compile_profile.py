@@ -32,6 +32,18 @@ def test_summarise_attributes_events_to_the_last_mark_and_sums_repeated_stages()
     assert s["b"]["wall"] == pytest.approx(1.0) and s["b"]["n_compiled"] == 0
 
 
+def test_a_load_in_another_thread_during_a_long_compile_leaves_it_a_compile():
+    ev = [{"event": "mark", "name": "a", "start": 0.0},
+          {"event": "compile", "fun": "big", "start": 1.0, "duration": 2.0, "thread": "w"},
+          {"event": "compile", "fun": "small", "start": 1.5, "duration": 0.01,
+           "thread": "MainThread"},
+          {"event": "cache_load", "fun": "", "start": 1.5, "duration": 0.01,
+           "thread": "MainThread"}]
+    s = cp.summarise(ev, t_end=4.0)["a"]
+    assert s["n_compiled"] == 1 and s["compile"] == pytest.approx(2.0)
+    assert s["n_loaded"] == 1 and s["cache_load"] == pytest.approx(0.01)
+
+
 def test_no_before_row_without_events_before_the_first_mark():
     s = cp.summarise([{"event": "mark", "name": "x", "start": 0.0}], t_end=1.0)
     assert list(s) == ["x"]
