@@ -23,7 +23,6 @@ import time
 
 import numpy as np
 
-from ident.fit import nonlinear as fnl
 from ident.fit.codes import IdentCode
 from ident.fit.data import IdentData
 from ident.fit.identifiability import (
@@ -249,6 +248,8 @@ def _iterative_path(spec: IdentSpec, solver: IterativeSolver) -> str:
 def _fit_iterative(solver, spec, nominal, rep, Rs, Y, tau0, arrays, ols0, theta_nom,
                    scales_all, nl_scales, prior_b):
     """LM or Adam (:mod:`ident.fit.nonlinear`) wired to the driver's quantities."""
+    from ident.fit import nonlinear as fnl  # optax and optimistix: 0.2 s to import, and
+    # a closed-form fit (the default) needs neither
     base, dep = list(rep.base), list(rep.dependent)
     tau = arrays[4]
     # floor: noise-free (synthetic) data have sigma at the rounding level; 1e-9 of the torque
