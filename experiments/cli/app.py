@@ -142,8 +142,10 @@ def exit_now(code: int) -> None:
     with ``os._exit``: it joins the other threads as the interpreter would (``threading``'s
     exit hooks: the thread pools, such as the warm-up lanes, end their work, so a compile
     in flight finishes and is written to the compile cache), runs the ``atexit`` handlers
-    (the compile profile's file, JAX's clean-up, logging) and flushes stdout and stderr.
-    Where this Python lacks either hook it exits the usual way (``sys.exit``).
+    (the compile profile's file, logging) and flushes stdout and stderr. JAX's own handler
+    is left out unless JAX runs distributed: it frees the compiled programs and the CPU
+    client one by one (0.14 s), which the process's end does at once. Where this Python
+    lacks either hook it exits the usual way (``sys.exit``).
     """
     import atexit
     import threading
@@ -154,9 +156,24 @@ def exit_now(code: int) -> None:
         sys.exit(code)
     _flush()
     join_threads()
+    _drop_jax_clean_up(atexit)
     run_handlers()
     _flush()
     os._exit(code)
+
+
+def _drop_jax_clean_up(atexit) -> None:
+    """Unregister JAX's exit handler (``jax._src.api.clean_up``) where JAX is loaded and not
+    distributed; leave it in place wherever JAX's internals are not as expected."""
+    if "jax" not in sys.modules:
+        return
+    try:
+        from jax._src import api, distributed
+
+        if getattr(distributed.global_state, "client", None) is None:
+            atexit.unregister(api.clean_up)
+    except (ImportError, AttributeError):
+        pass
 
 
 def _flush() -> None:

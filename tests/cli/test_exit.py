@@ -17,8 +17,10 @@ _SCRIPT = r"""
 import atexit, sys, time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+import jax.numpy as jnp  # JAX loaded: its own exit handler is left out
 from experiments.cli.app import exit_now
 
+assert float(jnp.sum(jnp.arange(4.0))) == 6.0
 out = Path(sys.argv[1])
 atexit.register(lambda: (out / "atexit.txt").write_text("ran"))
 pool = ThreadPoolExecutor(1)  # left running, as the warm-up lanes are
