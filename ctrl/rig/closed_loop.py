@@ -28,6 +28,7 @@ from ctrl.rig.sensors import (
     sensors_init,
 )
 from ctrl.rig.types import Controller, Measurement, Reference
+from ident.core.transfer import to_device
 from ident.model.profiles import Profile
 from ident.model.transmission import screw_state
 
@@ -228,7 +229,7 @@ def _chunked(init, run, plant_cfg, controller, profile, n_cycles, key, sensor_cf
             on_chunk(min(k0 + chunk_steps, n), n)
     axis = np.ndim(parts[0].t) - 1  # the time axis (after any vmap batch axes)
     # joined on the host (device ops here would compile one program per leaf shape)
-    return jax.tree.map(lambda *xs: jnp.asarray(np.take(
+    return jax.tree.map(lambda *xs: to_device(np.take(
         np.concatenate([np.asarray(x) for x in xs], axis=axis), np.arange(n), axis=axis)),
         *parts)
 

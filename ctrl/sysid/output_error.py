@@ -53,6 +53,7 @@ from jax import lax
 from ctrl.rig.collect import CollectState, collect_pd_step
 from ctrl.rig.plant import PlantConfig, plant_integrate
 from ident.core.aot import exported_jit
+from ident.core.transfer import to_device
 from ident.fit.codes import IdentCode
 from ident.model.params import FIELD_DOCS, Params
 from ident.model.transmission import screw_state, screw_states
@@ -559,12 +560,12 @@ def windows_of(sig: LogSignals, starts, lengths, pad: bool = True) -> OEData:
     pend = (np.stack([sig.u[starts - d + j] for j in range(d)], axis=1) if d
             else np.zeros((len(starts), 0, 3)))
     return OEData(
-        start=jnp.asarray(starts), q0=jnp.asarray(sig.q[starts]),
-        qd0=jnp.asarray(sig.qd[starts]), theta_prev=jnp.asarray(sig.theta_prev[starts]),
-        vel=jnp.asarray(sig.vel[starts]), pending=jnp.asarray(pend),
-        th_ref=jnp.asarray(sig.th_ref[idx]), thd_ref=jnp.asarray(sig.thd_ref[idx]),
-        load=jnp.asarray(sig.load[idx]), u=jnp.asarray(sig.u[idx]),
-        mask=jnp.asarray(mask, dtype=jnp.float64), sqrt_w=jnp.ones(3))
+        start=to_device(starts), q0=to_device(sig.q[starts]),
+        qd0=to_device(sig.qd[starts]), theta_prev=to_device(sig.theta_prev[starts]),
+        vel=to_device(sig.vel[starts]), pending=to_device(pend),
+        th_ref=to_device(sig.th_ref[idx]), thd_ref=to_device(sig.thd_ref[idx]),
+        load=to_device(sig.load[idx]), u=to_device(sig.u[idx]),
+        mask=to_device(mask, np.float64), sqrt_w=to_device(np.ones(3)))
 
 
 def oe_data_from_log(log, params: Params, info: CollectorInfo, *, cutoff_hz: float = 200.0,
@@ -1083,9 +1084,10 @@ def _fit_args(params: Params, plant: PlantConfig, data: OEData, scale, prior_mea
     start: 25 starts ended up to 1.1 std apart), and (K,) scale and prior arrays."""
     m = np.asarray(data.mask)[..., None]
     u_rms = np.sqrt(np.sum(np.asarray(data.u) ** 2 * m, axis=(0, 1)) / m.sum())
-    data = data._replace(sqrt_w=jnp.asarray(1.0 / np.maximum(u_rms, 1e-9)))
-    return _Args(params=params, plant=plant, data=data, scale=jnp.asarray(scale),
-                 prior_mean=jnp.asarray(prior_mean), prior_isd=jnp.asarray(prior_isd))
+    data = data._replace(sqrt_w=to_device(1.0 / np.maximum(u_rms, 1e-9)))
+    return _Args(params=params, plant=plant, data=data, scale=to_device(scale, np.float64),
+                 prior_mean=to_device(prior_mean, np.float64),
+                 prior_isd=to_device(prior_isd, np.float64))
 
 
 def warm_output_error(log, params: Params, plant: PlantConfig, structure: OEStructure | str,

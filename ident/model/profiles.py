@@ -19,6 +19,7 @@ import numpy as np
 
 from ident.core.aot import exported_jit
 from ident.core.errors import HipsimInputError
+from ident.core.transfer import to_device
 from ident.model.data import dataset_path
 
 __all__ = [
@@ -157,7 +158,8 @@ def _host_rows(fn, profile: Profile, t):
     if t.size == 0:
         return fn(profile, t)
     out = map_chunks(lambda x: fn(profile, x), t.reshape(-1))
-    return jax.tree_util.tree_map(lambda v: jnp.asarray(v.reshape(t.shape + v.shape[1:])), out)
+    return jax.tree_util.tree_map(
+        lambda v: to_device(np.asarray(v).reshape(t.shape + v.shape[1:])), out)
 
 
 def fit_profile(phase, angles_rad, load_n, n_harmonics: int = 4, period: float = 1.0,
@@ -184,8 +186,8 @@ def fit_profile(phase, angles_rad, load_n, n_harmonics: int = 4, period: float =
     coef, *_ = np.linalg.lstsq(basis, y, rcond=None)
     K = n_harmonics
     return Profile(
-        a0=jnp.asarray(coef[0]), a=jnp.asarray(coef[1:K + 1].T), b=jnp.asarray(coef[K + 1:].T),
-        load_phase=jnp.asarray(phase), load_values=jnp.asarray(load_n, dtype=jnp.float64),
+        a0=to_device(coef[0]), a=to_device(coef[1:K + 1].T), b=to_device(coef[K + 1:].T),
+        load_phase=to_device(phase), load_values=to_device(load_n, np.float64),
         period=float(period), name=name,
     )
 
