@@ -143,26 +143,23 @@ def _code_name(code) -> tuple[int | None, str | None]:
 
 
 def _write_figure(fig, path) -> Path:
-    """Save ``fig`` as PNG to ``path`` atomically (overwriting), then close it."""
-    import matplotlib.pyplot as plt
-
+    """Save ``fig`` as PNG to ``path`` atomically (overwriting)."""
     from ident.core.atomic import atomic_write_bytes
 
     buf = io.BytesIO()
-    try:
-        fig.savefig(buf, format="png", dpi=90)
-    finally:
-        plt.close(fig)
+    fig.savefig(buf, format="png", dpi=90)
     return atomic_write_bytes(Path(path), buf.getvalue(), overwrite=True)
 
 
-def _pyplot():
-    import matplotlib
+def _subplots(*grid, figsize, **kwargs):
+    """(figure, axes) on matplotlib's Agg canvas without pyplot (0.13 s to import, and a
+    global figure registry to close), for drawing in any thread."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    fig = Figure(figsize=figsize)
+    FigureCanvasAgg(fig)
+    return fig, fig.subplots(*grid, **kwargs)
 
 
 def _oe_labels(rr) -> list[str]:
@@ -459,18 +456,17 @@ def plot_reversals(rr, path) -> Path:
     Returns:
         ``path`` as a Path.
     """
-    plt = _pyplot()
     val = rr.validation or {}
     inv = val.get("inverse model")
     if inv is None:
-        fig, ax = plt.subplots(figsize=(6, 2))
+        fig, ax = _subplots(figsize=(6, 2))
         ax.text(0.5, 0.5, "no validation data", ha="center", va="center")
         ax.set_axis_off()
         return _write_figure(fig, path)
     models = [("inverse model", inv, "C0")] + [
         (k, val[k], f"C{j + 1}") for j, k in enumerate(_oe_labels(rr))]
-    fig, axes = plt.subplots(2, 3, figsize=(16, 6.5), sharex="col",
-                             gridspec_kw={"height_ratios": [3, 2]})
+    fig, axes = _subplots(2, 3, figsize=(16, 6.5), sharex="col",
+                          gridspec_kw={"height_ratios": [3, 2]})
     t_inv = np.asarray(inv.t, dtype=np.float64)
     for i in range(3):
         top, bot = axes[0, i], axes[1, i]
@@ -564,7 +560,6 @@ def plot_friction_curve(rr, path, true_params=None, true_plant=None) -> Path:
     Returns:
         ``path`` as a Path.
     """
-    plt = _pyplot()
     v = np.linspace(-_V_RANGE, _V_RANGE, 2001)
     vz = np.linspace(-_V_ZOOM, _V_ZOOM, 2001)
     curves = []
@@ -593,7 +588,7 @@ def plot_friction_curve(rr, path, true_params=None, true_plant=None) -> Path:
                        + (" (its Params width: no plant given)" if true_plant is None else ""),
                        true_params, tw, law == "lugre", tw if law != "smooth" else None,
                        dict(color="0.55", lw=4.0, ls="-", alpha=0.45, zorder=1)))
-    fig, axes = plt.subplots(2, 3, figsize=(16, 7.5), sharey="row")
+    fig, axes = _subplots(2, 3, figsize=(16, 7.5), sharey="row")
     for row, vv in ((0, v), (1, vz)):
         for label, p, w, lug, wsl, style in curves:
             tau = _static_curve(vv, p, w, lug, wsl)
