@@ -16,6 +16,7 @@ radian p / 2 pi, squared for the viscous one), the smooth-sign width the plant's
 
 from __future__ import annotations
 
+import functools
 import io
 import math
 from pathlib import Path
@@ -517,13 +518,23 @@ def plot_reversals(rr, path) -> Path:
     return _write_figure(fig, path)
 
 
+@functools.lru_cache(maxsize=1)
+def _stribeck_jit():
+    """``ident.model.friction.stribeck`` jitted: one program for the curves (op by op, each
+    of its seven operations compiled a program of its own on the first figure)."""
+    import jax
+
+    from ident.model.friction import stribeck
+
+    return jax.jit(stribeck)
+
+
 def _static_curve(v, p, width, lugre: bool = False, slider_width=None) -> np.ndarray:
     """Static friction torque (len(v), 3) [N m] at the motor of Params ``p`` at screw speeds
     v [rad/s]: the screw law with smooth-sign width ``width`` [rad/s] (``lugre``: the LuGre
     steady state sign(v) g(v) + b v) plus the slider Coulomb and viscous terms folded in,
     their sign width ``slider_width`` [rad/s of screw speed] (default the Params'
     ``slider_width`` / (p / 2 pi))."""
-    from ident.model.friction import stribeck
     from ident.model.transmission import lead_per_radian
 
     c = float(lead_per_radian(p))
@@ -537,7 +548,7 @@ def _static_curve(v, p, width, lugre: bool = False, slider_width=None) -> np.nda
         if lugre:
             screw = (fc[i] + fs[i] * np.exp(-(v / vs) ** 2)) * np.sign(v) + b[i] * v
         else:
-            screw = np.asarray(stribeck(v, fc[i], fs[i], vs, b[i], w))
+            screw = np.asarray(_stribeck_jit()(v, fc[i], fs[i], vs, b[i], w))
         out[:, i] = screw + c * fsl[i] * np.tanh(v / wsl) + c * c * bsl[i] * v
     return out
 
