@@ -252,4 +252,4 @@ def _silenced_stdout(on: bool):
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    entry()
