@@ -47,6 +47,7 @@ from ctrl.sysid.output_error import (
 )
 from ident.core.aot import warm_in_background
 from ident.model.params import Params
+from ident.workflow.signal import warm_kinematics
 
 __all__ = ["STRUCTURES", "START_VALUES", "SimValidation", "ReversalRun", "simulate_validation",
            "identify_reversals", "model_plant"]
@@ -303,6 +304,10 @@ def identify_reversals(log, *, structure: str = "stribeck", nominal: Params | No
     timings, notes = {}, []
     info = collector_info(log.meta, source)
     windows = None
+    # the derivatives' forward-kinematics and gait-rate programs compile in a lane of their
+    # own while this thread replays the log (cold identify 15.8 -> 15.5 s, the mean of eight
+    # alternating pairs, 2026-12-24)
+    warm_in_background(warm_kinematics, nominal, lane="warm-kinematics")
     if structure != "smooth" and "data" not in (oe_options or {}):
         # the training windows first (they need the kinematics only), so that the output
         # error's and the validation's programs compile in the warm-up thread while this

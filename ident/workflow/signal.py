@@ -583,6 +583,23 @@ def midpoints(x):
     return out
 
 
+def warm_kinematics(params: Params, tol: float = 1e-12) -> None:
+    """Compile the chunk programs of :func:`screw_to_gait` and :func:`gait_rates` for
+    ``params``' signature without running them (``ident.core.aot``'s ``warm``): for a
+    warm-up thread started before a log's derivatives are computed, so that these compiles
+    run beside the caller's replay of the log. The programs depend on the chunk's shape, not
+    on the log (:data:`ident.core.chunks.CHUNK` rows); one that an earlier process compiled
+    is only looked up by the call."""
+    from ident.core.chunks import CHUNK
+    from ident.model.fk_solver import _fk_batched
+
+    rows = np.zeros((CHUNK, 3))
+    _fk_batched.warm(params, jnp.asarray(rows, dtype=jnp.float64),
+                     jnp.asarray(rows, dtype=jnp.float64), jnp.asarray(tol),
+                     jnp.asarray(30, jnp.int32), jnp.asarray(0.2), jnp.asarray(1.5))
+    _gait_rates.warm(params, rows, rows, rows)
+
+
 def _half_sample_earlier(x):
     """Values half a sample earlier, (N,) -> (N,): row k at t_k - h/2 (:func:`midpoints`
     shifted by one row; the first row extrapolated linearly)."""
