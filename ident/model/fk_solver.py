@@ -152,3 +152,15 @@ def forward_kinematics(
         raise ValueError(f"q0: expected shape (..., 3), got {q0.shape}")
     return _fk_batched(params, L1, q0, jnp.asarray(tol), jnp.asarray(max_iter, jnp.int32),
                        jnp.asarray(max_step), jnp.asarray(q_bound))
+
+
+def warm_forward_kinematics(params: Params, n_rows: int, tol: float = 1e-12,
+                            max_iter: int = 30, max_step: float = 0.2,
+                            q_bound: float = 1.5) -> bool:
+    """Compile the program that :func:`forward_kinematics` runs on (n_rows, 3) slider
+    displacements and starts, without running it (``ident.core.aot``'s ``warm``; the
+    arguments are built as that function builds them). Returns whether it compiled here."""
+    rows = jnp.zeros((n_rows, 3), dtype=jnp.float64)
+    return _fk_batched.warm(params, rows, rows, jnp.asarray(tol),
+                            jnp.asarray(max_iter, jnp.int32), jnp.asarray(max_step),
+                            jnp.asarray(q_bound))

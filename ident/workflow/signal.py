@@ -591,12 +591,10 @@ def warm_kinematics(params: Params, tol: float = 1e-12) -> None:
     on the log (:data:`ident.core.chunks.CHUNK` rows); one that an earlier process compiled
     is only looked up by the call."""
     from ident.core.chunks import CHUNK
-    from ident.model.fk_solver import _fk_batched
+    from ident.model.fk_solver import warm_forward_kinematics
 
+    warm_forward_kinematics(params, CHUNK, tol=tol)  # screw_to_gait's defaults otherwise
     rows = np.zeros((CHUNK, 3))
-    _fk_batched.warm(params, jnp.asarray(rows, dtype=jnp.float64),
-                     jnp.asarray(rows, dtype=jnp.float64), jnp.asarray(tol),
-                     jnp.asarray(30, jnp.int32), jnp.asarray(0.2), jnp.asarray(1.5))
     _gait_rates.warm(params, rows, rows, rows)
 
 
