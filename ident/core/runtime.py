@@ -139,4 +139,3 @@ def import_in_background(*modules: str):
     t = threading.Thread(target=load, name="hipsim-import", daemon=True)
     t.start()
     return t
-

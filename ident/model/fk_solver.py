@@ -150,17 +150,21 @@ def forward_kinematics(
     q0 = jnp.zeros(3) if q0 is None else jnp.asarray(q0, dtype=jnp.float64)
     if q0.shape[-1:] != (3,):
         raise ValueError(f"q0: expected shape (..., 3), got {q0.shape}")
-    return _fk_batched(params, L1, q0, jnp.asarray(tol), jnp.asarray(max_iter, jnp.int32),
-                       jnp.asarray(max_step), jnp.asarray(q_bound))
+    return _fk_batched(*_fk_args(params, L1, q0, tol, max_iter, max_step, q_bound))
+
+
+def _fk_args(params, L1, q0, tol, max_iter, max_step, q_bound) -> tuple:
+    """:func:`_fk_batched`'s arguments as :func:`forward_kinematics` passes them (one place,
+    so that :func:`warm_forward_kinematics` compiles the very signature the calls use)."""
+    return (params, L1, q0, jnp.asarray(tol), jnp.asarray(max_iter, jnp.int32),
+            jnp.asarray(max_step), jnp.asarray(q_bound))
 
 
 def warm_forward_kinematics(params: Params, n_rows: int, tol: float = 1e-12,
                             max_iter: int = 30, max_step: float = 0.2,
                             q_bound: float = 1.5) -> bool:
     """Compile the program that :func:`forward_kinematics` runs on (n_rows, 3) slider
-    displacements and starts, without running it (``ident.core.aot``'s ``warm``; the
-    arguments are built as that function builds them). Returns whether it compiled here."""
+    displacements and starts (its keywords, with its defaults), without running it
+    (``ident.core.aot``'s ``warm``). Returns whether it compiled here."""
     rows = jnp.zeros((n_rows, 3), dtype=jnp.float64)
-    return _fk_batched.warm(params, rows, rows, jnp.asarray(tol),
-                            jnp.asarray(max_iter, jnp.int32), jnp.asarray(max_step),
-                            jnp.asarray(q_bound))
+    return _fk_batched.warm(*_fk_args(params, rows, rows, tol, max_iter, max_step, q_bound))

@@ -158,8 +158,7 @@ def _host_rows(fn, profile: Profile, t):
     if t.size == 0:
         return fn(profile, t)
     out = map_chunks(lambda x: fn(profile, x), t.reshape(-1))
-    return jax.tree_util.tree_map(
-        lambda v: to_device(np.asarray(v).reshape(t.shape + v.shape[1:])), out)
+    return jax.tree_util.tree_map(lambda v: to_device(v.reshape(t.shape + v.shape[1:])), out)
 
 
 def fit_profile(phase, angles_rad, load_n, n_harmonics: int = 4, period: float = 1.0,
