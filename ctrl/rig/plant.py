@@ -316,11 +316,16 @@ def _lugre_update(z, v, lp: fr.LuGreParams, h):
     return z * jnp.exp(-a * h) + v * phi
 
 
-def plant_integrate(cfg: PlantConfig, q, qd, z, tau, load, dt, n_sub):
+def plant_integrate(cfg: PlantConfig, q, qd, z, tau, load, dt, n_sub, dep=None):
     """Advance (q, qd, z) over dt with torque and load held; RK4 with n_sub sub-steps.
 
     One loop over the 4 n_sub stage evaluations (a single copy of the dynamics in the
-    compiled program); ``n_sub`` may be a traced integer.
+    compiled program); ``n_sub`` may be a traced integer. ``dep``: None, or () an exact
+    zero added to the loop's zero-initialised carries: one that depends on what a caller
+    differentiates (``ctrl.sysid.output_error.rollout``) makes those carries dependent from
+    the first pass, so forward mode transforms the loop body once instead of once more per
+    round of its fixpoint (the output error's Jacobian traced in 1.03-1.21 s instead of
+    1.33-1.40 s on a 5-cycle log's windows; the values identical bit for bit).
 
     Returns:
         (q, qd, z) at t + dt, and qdd (3,) [rad/s^2] at the start (the first stage).
@@ -349,9 +354,11 @@ def plant_integrate(cfg: PlantConfig, q, qd, z, tau, load, dt, n_sub):
             z = jnp.where(last, _lugre_update(z, v0, lp, h), z)
         return y0, ye, acc, z, v0, qdd0
 
-    zero = jnp.zeros(3)
+    zero, acc0 = jnp.zeros(3), jnp.zeros((2, 3))
+    if dep is not None:
+        zero, acc0 = zero + dep, acc0 + dep
     y = jnp.stack([q, qd])
-    init = (y, y, jnp.zeros((2, 3)), z, zero, zero)
+    init = (y, y, acc0, z, zero, zero)
     y1, _, _, z1, _, qdd0 = lax.fori_loop(0, 4 * n_sub, body, init)
     q1, qd1 = y1[0], y1[1]
     return q1, qd1, z1, qdd0

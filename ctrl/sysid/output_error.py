@@ -637,7 +637,8 @@ def rollout(struct: OEStructure, params: Params, plant: PlantConfig, info: Colle
                 tau, pend1 = pend[0], jnp.concatenate([pend[1:], u[None]], axis=0)
             else:
                 tau, pend1 = u, pend
-            q1, qd1, z1, _ = plant_integrate(plant, q, qd, z, tau, f, dt, struct.substeps)
+            q1, qd1, z1, _ = plant_integrate(plant, q, qd, z, tau, f, dt, struct.substeps,
+                                             dep)
             return (q1, qd1, z1, cs1, pend1), u
 
         init = (q0, qd0, z0, CollectState(theta_prev=tp, vel=vel), pending)

@@ -162,6 +162,28 @@ def test_rk4_error_shrinks_at_fourth_order(iso):
     assert e[-1] > 1e-13  # still far above rounding (1e-16 rad), so the ratios mean something
 
 
+def test_integrate_dep_changes_neither_values_nor_tangents(iso):
+    """``dep`` (an exact zero that depends on the differentiated values, as the output
+    error's rollout passes it) only changes how forward mode traces the loop: the state
+    and its tangent with respect to a friction parameter are the same bits as without."""
+    cfg = default_plant_config(friction_law="smooth", delay=0)
+    q, qd, qdd, load = iso(jnp.asarray(0.37))
+    tau = torque(cfg.params, q, qd, qdd, load)
+
+    def run(coulomb, with_dep):
+        p = cfg.params.replace(screw_coulomb=coulomb)
+        dep = 0.0 * jnp.sum(coulomb) if with_dep else None
+        return plant_integrate(cfg.replace(params=p), q, qd, jnp.zeros(3), tau, load, DT, 6,
+                               dep)
+
+    c0 = jnp.asarray(cfg.params.screw_coulomb)
+    out = {w: jax.jit(lambda c, w=w: jax.jvp(lambda x: run(x, w), (c,), (jnp.ones(3),)))(c0)
+           for w in (False, True)}
+    for a, b in zip(jax.tree.leaves(out[False]), jax.tree.leaves(out[True]), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert float(jnp.abs(out[True][1][1]).max()) > 0.0  # the friction moves the rates
+
+
 # ----------------------------------------------------------------- actuators, friction
 
 
