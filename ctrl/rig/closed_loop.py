@@ -7,6 +7,7 @@ draw of sample k comes from ``fold_in(key, k)``, so chunking does not change a r
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -209,9 +210,34 @@ def simulate(plant_cfg: PlantConfig, controller: Controller, profile: Profile, n
                     control_rate_hz, chunk_steps, on_chunk)
 
 
+def _program_profile(profile: Profile) -> Profile:
+    """``profile`` under the default name: the name is a static field of the pytree but
+    enters no computation, so runs of two profiles with the same period and shapes (e.g. a
+    generation and its validation run, ``Profile.with_harmonics``) share their programs."""
+    default = Profile.__dataclass_fields__["name"].default
+    return profile if profile.name == default else dataclasses.replace(profile, name=default)
+
+
+def _strong_floats(tree):
+    """``tree`` with its weakly typed float leaves (Python floats, ``jnp.asarray(0.25)``) as
+    float64 arrays: the same values and arithmetic (every float is float64 here), but a
+    weak and a strong leaf are two signatures, so a configuration built in code and the same
+    one read back from a sidecar (``PlantConfig.replace`` makes float64 arrays) would not
+    share their compiled programs."""
+    def strong(x):
+        if isinstance(x, float) or (getattr(x, "weak_type", False)
+                                    and jnp.issubdtype(x.dtype, jnp.floating)):
+            return np.asarray(x, dtype=np.float64)
+        return x
+
+    return jax.tree.map(strong, tree)
+
+
 def _chunked(init, run, plant_cfg, controller, profile, n_cycles, key, sensor_cfg,
              control_rate_hz, chunk_steps, on_chunk):
     n = n_steps_of(profile, n_cycles, control_rate_hz)
+    profile = _program_profile(profile)
+    plant_cfg, sensor_cfg = _strong_floats(plant_cfg), _strong_floats(sensor_cfg)
     carry = init(plant_cfg, controller, profile, key, sensor_cfg, control_rate_hz)
     if chunk_steps is None:
         _, res = run(plant_cfg, controller, profile, key, sensor_cfg, carry, 0, n,

@@ -6,6 +6,7 @@ Tracks the screw angles of the reference's inverse kinematics with a filtered en
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -23,7 +24,7 @@ from ident.model.profiles import Profile
 from ident.model.transmission import lead_per_radian, screw_state
 
 __all__ = ["CollectState", "collect_pd", "collect_pd_step", "collect_gains", "collect_pd_info",
-           "reflected_inertia"]
+           "collect_pd_from_info", "reflected_inertia"]
 
 
 class CollectState(NamedTuple):
@@ -178,6 +179,38 @@ def collect_pd(params: Params, kp, kd, velocity_cutoff_hz: float = 200.0,
         raise ValueError("collect_pd: velocity_cutoff_hz and control_rate_hz must be > 0")
     dt = 1.0 / float(control_rate_hz)
     alpha = float(np.exp(-2 * np.pi * velocity_cutoff_hz * dt))
+    impl = _CollectPD(kp=tuple(kp.tolist()), kd=tuple(kd.tolist()), alpha=alpha, dt=dt,
+                      frozen_params=_freeze(params))
+    return Controller(init=_Init(impl), update=_Update(impl), name="collect-pd")
+
+
+def collect_pd_from_info(params: Params, info: dict, source: str = "collector") -> Controller:
+    """The :func:`collect_pd` controller that :func:`collect_pd_info` described (a log's
+    sidecar ``extra.collector``): the same gains, velocity-filter pole and period, bit for
+    bit (JSON keeps every float exactly), with ``params`` for the inverse kinematics of the
+    reference (the nominal parameters, as :func:`ctrl.rig.true_rig.default_collector` uses).
+
+    Raises:
+        ValueError: a missing or malformed field (named with ``source``).
+    """
+    keys = ("kp_Nm_per_rad", "kd_Nms_per_rad", "velocity_filter_alpha", "control_period_s")
+    missing = [k for k in keys if k not in info]
+    if missing:
+        raise ValueError(f"{source}: missing field(s) {missing} (expected the collect_pd_info "
+                         "of a collect_pd controller)")
+    try:
+        kp = np.asarray(info["kp_Nm_per_rad"], dtype=np.float64)
+        kd = np.asarray(info["kd_Nms_per_rad"], dtype=np.float64)
+        alpha, dt = float(info["velocity_filter_alpha"]), float(info["control_period_s"])
+    except (TypeError, ValueError):
+        raise ValueError(f"{source}: expected numbers in {list(keys)}, got "
+                         f"{ {k: info[k] for k in keys} }") from None
+    for key, g in (("kp_Nm_per_rad", kp), ("kd_Nms_per_rad", kd)):
+        if g.shape != (3,) or not (np.isfinite(g).all() and (g >= 0).all()):
+            raise ValueError(f"{source}: {key}: expected 3 finite gains >= 0, got {g.tolist()}")
+    if not (0.0 <= alpha < 1.0 and dt > 0 and math.isfinite(dt)):
+        raise ValueError(f"{source}: expected 0 <= velocity_filter_alpha < 1 and "
+                         f"control_period_s > 0, got {alpha!r} and {dt!r}")
     impl = _CollectPD(kp=tuple(kp.tolist()), kd=tuple(kd.tolist()), alpha=alpha, dt=dt,
                       frozen_params=_freeze(params))
     return Controller(init=_Init(impl), update=_Update(impl), name="collect-pd")

@@ -96,6 +96,11 @@ def _background() -> ThreadPoolExecutor:
     return ThreadPoolExecutor(1, thread_name_prefix="hipsim-validation")
 
 
+VALIDATION_HARMONICS = 4
+"""Harmonics the validation run's profile is written with at least: the built-in profiles'
+default (``ident.builtin_profile``), so that it shares the generation's programs."""
+
+
 def validation_log(meta: dict, true, profile_name: str, period: float, cycles: int,
                    seed: int):
     """A RunLog of ``cycles`` cycles (after one warm-up) of a log's rig on a profile.
@@ -108,20 +113,35 @@ def validation_log(meta: dict, true, profile_name: str, period: float, cycles: i
         cycles: cycles logged after the warm-up cycle.
         seed: PRNG seed of the run.
 
+    The rig runs under its own data-collection PD, the one the sidecar records
+    (``extra.collector``: the same gains, filter and period; where it records none, the
+    default collector designed for ``profile``), on ``profile`` written with at least the
+    built-in profiles' :data:`VALIDATION_HARMONICS` harmonics (the same values: the added
+    ones are zero). So the validation run of a log that ``hipsim pipeline`` has just
+    generated runs the generation's compiled closed loop instead of compiling its own.
+
     Returns:
         :class:`~ident.logs.runlog.RunLog`.
 
     Raises:
-        ValueError: the run diverged or left the workspace (naming the profile).
+        ValueError: the run diverged or left the workspace (naming the profile), a malformed
+            ``extra.collector``.
     """
     import ident
+    from ctrl.rig.collect import collect_pd_from_info
     from ctrl.rig.generate import generate_log
 
     profile = ident.builtin_profile(profile_name, period=period)
+    profile = profile.with_harmonics(max(profile.n_harmonics, VALIDATION_HARMONICS))
     plant, sensors = plant_of(meta, true)
+    info = (meta.get("extra") or {}).get("collector")
+    collector = None
+    if isinstance(info, dict) and info.get("name") == "collect-pd":
+        collector = collect_pd_from_info(ident.default_params(), info,
+                                         source="sidecar extra.collector")
     try:
         return generate_log(plant, sensors, profile, cycles, seed, skip_cycles=1,
-                            notes="validation run of hipsim identify")
+                            collector=collector, notes="validation run of hipsim identify")
     except ValueError as err:
         raise ValueError(f"validation run on profile {profile_name!r}: {err}") from None
 

@@ -104,6 +104,25 @@ class Profile:
         """Evenly spaced times (n,) [s] over ``cycles`` cycles (end point excluded)."""
         return jnp.asarray(np.arange(n) * (cycles * self.period / n))
 
+    def with_harmonics(self, n: int) -> Profile:
+        """The same trajectory written with ``n`` harmonics (``n >= n_harmonics``; the added
+        ones have zero coefficients): its values are the same bits (each sum over the
+        harmonics only gains exact zeros), and profiles with one harmonic count and load table
+        length share their compiled closed-loop programs."""
+        n = int(n)
+        k = self.n_harmonics
+        if n < k:
+            raise ProfileError(f"with_harmonics: expected at least the profile's {k} "
+                               f"harmonics, got {n}")
+        if n == k:
+            return self
+        def padded(c):  # on the host: eager device ops would compile small programs
+            c = np.asarray(c)
+            return to_device(np.concatenate([c, np.zeros(c.shape[:-1] + (n - k,), c.dtype)],
+                                            axis=-1))
+
+        return dataclasses.replace(self, a=padded(self.a), b=padded(self.b))
+
     def with_period(self, period: float) -> Profile:
         if not period > 0:
             raise ProfileError(f"period: expected > 0 s, got {period}")
@@ -454,13 +473,14 @@ def sinusoid_profile(period: float = 1.0, n_load: int = 100) -> Profile:
     load = 1650 - 1350 cos(2 pi t/T) [N] (300..3000 N), sampled at ``n_load`` phases.
     """
     deg = np.pi / 180
-    a0 = jnp.asarray([3.5, 1.5, -4.0]) * deg
-    a = jnp.asarray([[0.0, 0.0], [5.5, 0.0], [0.0, 0.0]]) * deg
-    b = jnp.asarray([[21.5, 0.0], [0.0, 0.0], [0.0, -6.0]]) * deg
+    # on the host (the same float64 products; eager device ops compiled four small programs)
+    a0 = np.asarray([3.5, 1.5, -4.0]) * deg
+    a = np.asarray([[0.0, 0.0], [5.5, 0.0], [0.0, 0.0]]) * deg
+    b = np.asarray([[21.5, 0.0], [0.0, 0.0], [0.0, -6.0]]) * deg
     ph = np.arange(n_load) / n_load
     load = 1650.0 - 1350.0 * np.cos(2 * np.pi * ph)
-    return Profile(a0=a0, a=a, b=b, load_phase=jnp.asarray(ph), load_values=jnp.asarray(load),
-                   period=float(period), name="sinusoid")
+    return Profile(a0=to_device(a0), a=to_device(a), b=to_device(b), load_phase=to_device(ph),
+                   load_values=to_device(load), period=float(period), name="sinusoid")
 
 
 BUILTIN_PROFILES = {

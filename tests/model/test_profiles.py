@@ -179,3 +179,26 @@ def test_host_evaluation_equals_the_traced_one_for_every_length(iso):
     assert q.shape == qd.shape == qdd.shape == (3,)
     assert iso.load(np.zeros((2, 2))).shape == (2, 2)
     assert iso.angles(np.zeros(0))[0].shape == (0, 3)
+
+
+def test_with_harmonics_keeps_every_value_bit_for_bit():
+    """Zero harmonics appended leave the angles, rates, accelerations and load the same bits,
+    on the host and traced (each sum over the harmonics only gains exact zeros); fewer
+    harmonics than the profile has are refused."""
+    import jax
+
+    from ident.model.profiles import ProfileError
+
+    sin = ident.builtin_profile("sinusoid")
+    assert sin.n_harmonics == 2 and sin.with_harmonics(2) is sin
+    wide = sin.with_harmonics(5)
+    assert wide.n_harmonics == 5 and wide.name == sin.name and wide.period == sin.period
+    np.testing.assert_array_equal(np.asarray(wide.a)[:, 2:], 0.0)
+    t = np.linspace(0.0, 1.7, 1001)
+    traced = jax.jit(lambda p, t: (*p.angles(t), p.load(t)))
+    for a, b in zip((*sin.angles(t), sin.load(t)), (*wide.angles(t), wide.load(t)), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    for a, b in zip(traced(sin, jnp.asarray(t)), traced(wide, jnp.asarray(t)), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    with pytest.raises(ProfileError, match="at least the profile's 2 harmonics, got 1"):
+        sin.with_harmonics(1)

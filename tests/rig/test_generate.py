@@ -262,3 +262,41 @@ def test_generate_logs_refuses_bad_input_before_it_simulates():
         generate_logs(plant, sensors, profile, 1, [])
     with pytest.raises(ValueError, match=r"generate_logs: cycles: expected an integer >= 1"):
         generate_logs(plant, sensors, profile, 0, [0, 1])
+
+
+def test_collect_pd_from_info_is_the_logged_controller(run_a):
+    """The sidecar's ``extra.collector`` rebuilds the very controller that collected the log
+    (equal, so one compiled closed loop serves both), and a malformed one is named."""
+    import ident
+    from ctrl.rig.collect import collect_pd_from_info
+    from ctrl.rig.true_rig import default_collector
+
+    info = json.loads((run_a / "log.json").read_text())["extra"]["collector"]
+    again = collect_pd_from_info(ident.default_params(), info)
+    assert again == default_collector(ident.iso14242_walking())
+    bad = {**info, "kd_Nms_per_rad": [0.04, -0.01, 0.04]}
+    with pytest.raises(ValueError, match=r"log\.json: kd_Nms_per_rad: expected 3 finite gains"):
+        collect_pd_from_info(ident.default_params(), bad, source="log.json")
+    with pytest.raises(ValueError, match=r"missing field\(s\) \['control_period_s'\]"):
+        collect_pd_from_info(ident.default_params(),
+                             {k: v for k, v in info.items() if k != "control_period_s"})
+
+
+@pytest.mark.slow
+def test_validation_run_shares_the_generations_closed_loop(run_a):
+    """``hipsim identify``'s validation run of a generated log (another profile, the rig's
+    own collection PD from the sidecar, the profile written with the generation's harmonic
+    count) runs the generation's compiled ``sim_init`` and ``sim_run``: ``hipsim pipeline``
+    compiles the closed loop once."""
+    from ctrl.rig.closed_loop import sim_init, sim_run
+    from experiments.cli.identify_report import validation_log
+    from ident.model.params_io import params_from_json_dict
+
+    log = read_log(run_a / "log.csv")
+    assert _gen(run_a.parent / "again") == 0  # the generation's programs, in this process
+    n_init, n_run = sim_init._cache_size(), sim_run._cache_size()
+    val = validation_log(log.meta, params_from_json_dict(log.meta["true_params"]), "sinusoid",
+                         1.0, 1, 1)
+    assert (sim_init._cache_size(), sim_run._cache_size()) == (n_init, n_run)
+    assert val.meta["profile"]["name"] == "sinusoid" and val.n_samples == 1000
+    assert val.meta["extra"]["collector"] == log.meta["extra"]["collector"]
