@@ -41,7 +41,9 @@ into the intervals (:class:`Nuisance`), to first order.
 from __future__ import annotations
 
 import math
+import os
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -748,6 +750,56 @@ def _res_jac_fd(struct, info_key, u, a):
     return rs[0], ((rs[1:] - rs[0]) / FD_STEP).T
 
 
+JACOBIAN_PARTS = 2
+"""The Jacobian is evaluated on the windows in this many equal parts at once, one thread
+each (on a machine with at least that many cores): the same program on each part and the
+same bits as on all windows (each window's rows depend on that window alone), but two
+evaluations side by side keep XLA's two threads each on its own work, where one evaluation
+hands every time step's small kernels between them: the default pipeline's 72 windows took
+257-280 ms in two parts of 36 against 328-520 ms whole (three or four parts: 328-436 ms;
+the residual alone, a fifth of the work per step, is faster whole: 39-43 against 58-70 ms)."""
+
+_PARTS_POOL: list = []
+_PARTS_LOCK = threading.Lock()
+
+
+def _jacobian_parts() -> int:
+    return JACOBIAN_PARTS if (os.cpu_count() or 1) >= JACOBIAN_PARTS else 1
+
+
+def _window_parts(a: _Args, n: int) -> list[_Args]:
+    """``a`` with its windows cut into ``n`` equal consecutive parts (sliced on the host: a
+    device slice would compile a program per field), or ``[a]`` where they do not divide."""
+    d = a.data
+    m = int(np.shape(d.mask)[0])
+    if n <= 1 or m % n:
+        return [a]
+
+    def cut(lo, hi):
+        return d._replace(**{f: to_device(np.asarray(getattr(d, f))[lo:hi])
+                             for f in d._fields if f != "sqrt_w"})
+
+    return [a._replace(data=cut(i * m // n, (i + 1) * m // n)) for i in range(n)]
+
+
+def _res_jac_parts(rj, struct, key, u, parts: list[_Args], n_data: int):
+    """(r, J) on all windows from ``rj`` on their parts (:func:`_window_parts`), evaluated
+    at once: the parts' data rows in order, then the prior rows (the same in every part)."""
+    if len(parts) == 1:
+        r, J = rj(struct, key, u, parts[0])
+        return np.asarray(r), np.asarray(J)
+    with _PARTS_LOCK:
+        if not _PARTS_POOL:
+            _PARTS_POOL.append(ThreadPoolExecutor(JACOBIAN_PARTS,
+                                                  thread_name_prefix="hipsim-jacobian"))
+    outs = list(_PARTS_POOL[0].map(
+        lambda p: tuple(np.asarray(x) for x in rj(struct, key, u, p)), parts))
+    h = n_data // len(parts)
+    r = np.concatenate([o[0][:h] for o in outs] + [outs[0][0][h:]])
+    J = np.concatenate([o[1][:h] for o in outs] + [outs[0][1][h:]], axis=0)
+    return r, J
+
+
 def _levenberg_marquardt(res, res_jac, u0, max_steps, xtol, ftol):
     """Levenberg-Marquardt with Marquardt's diagonal scaling and Nielsen's damping rule
     (Madsen, Nielsen, Tingleff 2004, "Methods for non-linear least squares problems",
@@ -829,16 +881,26 @@ def _nuisance_jac(res, params: Params, plant: PlantConfig, nuisance: Nuisance, a
 
     theta0 = np.asarray(linear_coords(nuisance.spec, params))
     sd = np.sqrt(np.maximum(np.diag(np.asarray(nuisance.cov, dtype=np.float64)), 0.0))
-    cols = []
-    for j, i in enumerate(nuisance.index):
-        h = max(NUISANCE_STEP * sd[j], 1e-9 * abs(theta0[i]), 1e-15)
-        rs = []
-        for sgn in (1.0, -1.0):
-            th = theta0.copy()
-            th[i] += sgn * h
-            p = with_linear_coords(params, nuisance.spec, jnp.asarray(th))
-            rs.append(np.asarray(res(a._replace(params=p, plant=plant.replace(params=p)))))
-        cols.append((rs[0] - rs[1]) / (2.0 * h))
+    steps = [max(NUISANCE_STEP * sd[j], 1e-9 * abs(theta0[i]), 1e-15)
+             for j, i in enumerate(nuisance.index)]
+
+    def at(job):
+        i, dth = job
+        th = theta0.copy()
+        th[i] += dth
+        p = with_linear_coords(params, nuisance.spec, jnp.asarray(th))
+        return np.asarray(res(a._replace(params=p, plant=plant.replace(params=p))))
+
+    jobs = [(i, sgn * h) for i, h in zip(nuisance.index, steps, strict=True)
+            for sgn in (1.0, -1.0)]
+    # the 2 n evaluations are independent: a few at a time (the same program and inputs, so
+    # the same bits) keep both cores busy, where one evaluation alone hands its small kernels
+    # between XLA's threads (28 residuals of the default windows: 0.70-0.76 s one after
+    # another, 0.44-0.46 s two at a time)
+    with ThreadPoolExecutor(min(4, os.cpu_count() or 1),
+                            thread_name_prefix="hipsim-nuisance") as pool:
+        rs = list(pool.map(at, jobs))
+    cols = [(rs[2 * j] - rs[2 * j + 1]) / (2.0 * h) for j, h in enumerate(steps)]
     return np.stack(cols, axis=1)
 
 
@@ -998,10 +1060,12 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
     def rows(r, free):  # data rows, then the prior rows of the free parameters
         return np.concatenate([r[:n_data], r[n_data:][free]])
 
+    parts = _window_parts(a, _jacobian_parts())
+
     def res_jac(v, free):
-        r, J = rj(structure, key, embed(v, free), a)
+        r, J = _res_jac_parts(rj, structure, key, embed(v, free), parts, n_data)
         keep = np.r_[np.arange(n_data), n_data + free]
-        return rows(np.asarray(r), free), np.asarray(J)[keep][:, free]
+        return rows(r, free), J[keep][:, free]
 
     # the residual's program is compiled here first unless it is compiled or compiling
     # already (a warm-up thread, :func:`warm_output_error`, compiles the Jacobian's first and
@@ -1122,7 +1186,7 @@ def warm_output_error(log, params: Params, plant: PlantConfig, structure: OEStru
         key = _info_key(info)
         u = jnp.asarray(np.zeros(len(structure.fitted)))
         rj = _res_jac_exact if jacobian == "exact" else _res_jac_fd
-        jac = rj.warm(structure, key, u, a)
+        jac = rj.warm(structure, key, u, _window_parts(a, _jacobian_parts())[0])
         res = _res.warm(structure, key, u, a)  # (the fit may be compiling it already)
         return jac or res
     except (ValueError, KeyError, TypeError):

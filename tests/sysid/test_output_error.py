@@ -155,6 +155,37 @@ def test_output_error_round_trip_from_a_perturbed_start(rig_log):
 
 
 @pytest.mark.slow
+def test_the_jacobian_in_parts_is_the_jacobian_on_all_windows(rig_log):
+    """The fit evaluates the Jacobian on equal parts of the windows at once
+    (``oe.JACOBIAN_PARTS`` threads): joined, the same rows as one evaluation on all windows,
+    bit for bit (each window's rows depend on that window alone)."""
+    import jax.numpy as jnp
+
+    log, plant = rig_log
+    info = oe.collector_info(log.meta)
+    pm = model_params(plant)
+    st = _LEVELS
+    data, _ = oe.oe_data_from_log(log, pm, info)
+    fp = oe._fit_plant(model_plant(pm, info, "smooth"), pm, st)
+    k = len(st.fitted)
+    a = oe._fit_args(pm, fp, data, np.full(k, 0.2), np.zeros(k), np.zeros(k))
+    u = jnp.asarray(np.linspace(-0.3, 0.4, k))
+    key = oe._info_key(info)
+    n_data = 3 * int(np.prod(np.shape(data.mask)))
+    parts = oe._window_parts(a, 2)
+    assert len(parts) == 2 and all(np.shape(p.data.mask)[0] * 2 == np.shape(data.mask)[0]
+                                   for p in parts)
+    r, J = oe._res_jac_parts(oe._res_jac_exact, st, key, u, parts, n_data)
+    r0, J0 = (np.asarray(x) for x in oe._res_jac_exact(st, key, u, a))
+    np.testing.assert_array_equal(r, r0)
+    np.testing.assert_array_equal(J, J0)
+    assert np.abs(J[:n_data]).max() > 0 and r.shape == (n_data + k,)
+    odd = a._replace(data=a.data._replace(mask=np.asarray(data.mask)[:-1]))
+    got = oe._window_parts(odd, 2)
+    assert len(got) == 1 and got[0] is odd  # a count the parts do not divide stays whole
+
+
+@pytest.mark.slow
 def test_a_non_finite_start_is_reported_as_diverged_never_nan(rig_log):
     log, plant = rig_log
     info = oe.collector_info(log.meta)
