@@ -423,7 +423,8 @@ def warm_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Pr
                     n_cycles: int = 3, seed: int = 0, design: GainDesign | None = None,
                     sensor_cfg: SensorConfig | None = None, n_draws: int = 0, *,
                     variants: tuple = DEFAULT_VARIANTS, warmup_s: float = 0.2,
-                    identified_lugre: LuGreModel | None = None) -> bool:
+                    identified_lugre: LuGreModel | None = None,
+                    prefetch: bool = False) -> bool:
     """Compile the programs :func:`run_comparison` will run, without running the loops.
 
     For a worker thread (:func:`ident.core.aot.warm_in_background`) started before the
@@ -433,7 +434,9 @@ def warm_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Pr
     ``design`` may be the nominal ones (or ``design`` :func:`program_design`, which needs no
     python-control). ``n_draws`` stands for a ``cov_draws`` of that many
     draws (0: none). A later :func:`run_comparison` with other shapes compiles its own.
-    Returns whether every program was compiled here; raises as :func:`run_comparison`.
+    ``prefetch``: also load the programs an earlier process compiled (``ident.core.aot``'s
+    ``prefetch``), for a warm process. Returns whether every program was compiled (or
+    loaded) here; raises as :func:`run_comparison`.
     """
     draws = None if not n_draws else jax.tree.map(
         lambda x: jnp.broadcast_to(jnp.asarray(x, jnp.float64), (n_draws,) + jnp.shape(x)),
@@ -445,15 +448,16 @@ def warm_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Pr
     for programs in ([_lanes_programs(pl)] if pl.lanes is not None else []) + (
             [_bank_programs(pl)] if pl.bank else []):
         init, chunk, head, tail = programs
-        ok &= init.warm(*head)
+        ok &= (init.prefetch if prefetch else init.warm)(*head)
         carry = init(*head)  # the start state (its program is compiled now: microseconds)
-        ok &= chunk.warm(*head, carry, 0, m, *tail)  # k0: a Python int, as _chunked's
+        # k0: a Python int, as _chunked's
+        ok &= (chunk.prefetch if prefetch else chunk.warm)(*head, carry, 0, m, *tail)
     # the feedforward mismatch along the first variant's reference ((n, 3) and (n,) host
     # arrays, as the runs return them)
     plant = pl.args[0]
     z3, z1 = np.zeros((pl.n, 3)), np.zeros(pl.n)
-    ok &= _mismatch_arrays.warm(pl.identified, static_params(plant), jnp.asarray(pl.design.kp),
-                                z3, z3, z3, z1)
+    mm = _mismatch_arrays.prefetch if prefetch else _mismatch_arrays.warm
+    ok &= mm(pl.identified, static_params(plant), jnp.asarray(pl.design.kp), z3, z3, z3, z1)
     return ok
 
 

@@ -1159,7 +1159,7 @@ def warm_output_error(log, params: Params, plant: PlantConfig, structure: OEStru
                       *, info: CollectorInfo | None = None, cutoff_hz: float = 200.0,
                       pre_s: float = 0.02, post_s: float | None = None,
                       jacobian: str = "exact", data: OEData | None = None,
-                      source: str = "log") -> bool:
+                      source: str = "log", prefetch: bool = False) -> bool:
     """Compile the residual and Jacobian programs that :func:`fit_output_error` will use on
     ``log``, without running them (``ident.core.aot``'s ``warm``).
 
@@ -1169,7 +1169,9 @@ def warm_output_error(log, params: Params, plant: PlantConfig, structure: OEStru
     values, so ``params`` may be the nominal ones the inverse model starts from; ``data``:
     the fit's windows, where the caller has them (else they are made from ``log``). A fit whose
     windows come out with other shapes compiles its own programs, as without the warm-up.
-    Returns whether it compiled either program here (False: both compiled or compiling
+    ``prefetch``: also load programs an earlier process compiled (``ident.core.aot``'s
+    ``prefetch``), for a warm process. Returns whether it compiled (or loaded) either
+    program here (False: both compiled or compiling
     already, or read from the cache of an earlier process); never raises for a log the fit
     would refuse (the fit raises then).
     """
@@ -1186,8 +1188,9 @@ def warm_output_error(log, params: Params, plant: PlantConfig, structure: OEStru
         key = _info_key(info)
         u = jnp.asarray(np.zeros(len(structure.fitted)))
         rj = _res_jac_exact if jacobian == "exact" else _res_jac_fd
-        jac = rj.warm(structure, key, u, _window_parts(a, _jacobian_parts())[0])
-        res = _res.warm(structure, key, u, a)  # (the fit may be compiling it already)
+        w = (lambda f: f.prefetch) if prefetch else (lambda f: f.warm)
+        jac = w(rj)(structure, key, u, _window_parts(a, _jacobian_parts())[0])
+        res = w(_res)(structure, key, u, a)  # (the fit may be compiling it already)
         return jac or res
     except (ValueError, KeyError, TypeError):
         return False
@@ -1208,7 +1211,9 @@ def rollout_compiled(struct: OEStructure, params: Params, plant: PlantConfig,
 
 
 def warm_rollout(struct: OEStructure, params: Params, plant: PlantConfig,
-                 info: CollectorInfo, data: OEData) -> bool:
-    """Compile :func:`rollout_compiled`'s program for these inputs without running it."""
-    return _rollout_jit.warm(struct.friction_law, struct.substeps, _info_key(info), params,
+                 info: CollectorInfo, data: OEData, prefetch: bool = False) -> bool:
+    """Compile :func:`rollout_compiled`'s program for these inputs without running it (with
+    ``prefetch``, also load it where an earlier process compiled it)."""
+    w = _rollout_jit.prefetch if prefetch else _rollout_jit.warm
+    return w(struct.friction_law, struct.substeps, _info_key(info), params,
                              plant, data)

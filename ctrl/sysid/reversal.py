@@ -177,11 +177,17 @@ def _warm(train, data, log, structure: str, nominal: Params, prep, info: Collect
     kinematics (those of the nominal parameters, which the inverse model keeps); a stage
     that needs other programs compiles them itself. Quietly does nothing for a log the
     stages refuse (they raise then)."""
+    from ident.core.aot import compiling_here
+
     st: OEStructure = OE_STRUCTURES[structure]
     opts = {k: v for k, v in oe_options.items() if k == "jacobian"}
+    # a process whose programs all came from the cache so far loads these ones here, while
+    # the caller replays the log and fits the inverse model (host work, mostly)
+    prefetch = not compiling_here()
     compiled = warm_output_error(train, nominal, model_plant(nominal, info, st.friction_law,
                                                             st.substeps),
-                                 st, info=info, data=data, source=source, **opts)
+                                 st, info=info, data=data, source=source, prefetch=prefetch,
+                                 **opts)
     n_cyc, hold = log.cycles(), prep.holdout_cycles
     if not (hold and compiled):  # not compiled here: read from the cache, or compiled already
         return
@@ -192,7 +198,7 @@ def _warm(train, data, log, structure: str, nominal: Params, prep, info: Collect
             _, _, vdata, struct = _validation_inputs(held, nominal, plant, info, source)
         except ValueError:
             return
-        warm_rollout(struct, nominal, plant, info, vdata)
+        warm_rollout(struct, nominal, plant, info, vdata, prefetch=prefetch)
 
 
 def simulate_validation(log, params: Params, plant: PlantConfig, info: CollectorInfo,

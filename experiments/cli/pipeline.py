@@ -48,14 +48,16 @@ def _stage_label(label: str, say: Callable[[str], None], warm: Callable[[], None
         warm()
 
 
-def _warm_comparison(cfg: PipelineConfig) -> None:
+def _warm_comparison(cfg: PipelineConfig, prefetch: bool = False) -> None:
     """Start the comparison's compile (:func:`ctrl.compare.warm_comparison`) in a warm-up
     thread of its own: its programs depend on the rig, the profile, the design's static part
     and the number of draws, all set by the configuration, not on the identified values (the
     nominal parameters stand in for them). Started at the output error, which in a first run
     waits for its own compiles, not at the start of the run: there, alternating cold runs
     gave 30.8-32.9 s against 29.5-31.5 s (the early compiles slow the generation and the
-    inverse model down by more than they save)."""
+    inverse model down by more than they save). ``prefetch``: in a process whose programs
+    so far all came from the cache, load the comparison's programs (``ident.core.aot``'s
+    ``prefetch``) instead, while the identification's figures are drawn."""
     import ident
     from ctrl.compare import program_design, warm_comparison
     from ctrl.compare.variants import DEFAULT_VARIANTS
@@ -76,7 +78,8 @@ def _warm_comparison(cfg: PipelineConfig) -> None:
                                               if plant.friction_law == "lugre" else ())
         warm_comparison(nominal, plant, profile, n_cycles=c.cycles, seed=c.seed,
                         design=design, sensor_cfg=SensorConfig.default(),
-                        n_draws=c.uncertainty_samples, variants=variants)
+                        n_draws=c.uncertainty_samples, variants=variants,
+                        prefetch=prefetch)
 
     warm_in_background(job, lane="warm-compare")
 
@@ -159,6 +162,11 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
             prior_rel_std=cfg.identify.prior_rel_std or None, structure=cfg.identify.model,
             progress=lambda label: _stage_label(label, say, warm_once), draw_ahead=True)
         warm_once()  # a fit without output error: the comparison compiles beside the report
+        if not warmed:
+            # a warm process: the comparison's programs are loaded from the cache beside the
+            # figures (their drawing keeps one core busy, the loading the other)
+            warmed.append(True)
+            _warm_comparison(cfg, prefetch=True)
         mark("identify: writing the report and figures")
         status = write_identify_run(ident_run, tmp / "identify")
         if status.get("params") is not None:

@@ -203,6 +203,19 @@ def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = ()):
         read from its file (an earlier process compiled it: the compile cache holds it), or
         a failure: the call then reports it as it would without the warm-up).
         """
+        return _warm(args, kwargs, False)
+
+    def prefetch(*args, **kwargs) -> bool:
+        """:func:`warm`, and a program read from its file (an earlier process compiled it)
+        is looked up now too: lowered, and its executable loaded from the compile cache, in
+        this thread, so that the call finds it in memory (a call after ``jit(...).lower(
+        ...).compile()`` reuses that executable: 4 ms against 140 ms for a program of 300
+        elementwise steps). For a warm process's worker thread while the caller's thread
+        does host work. Returns True where it compiled or loaded the program here."""
+        return _warm(args, kwargs, True)
+
+    def _warm(args, kwargs, load: bool) -> bool:
+        """:func:`warm` (``load`` False) or :func:`prefetch` (True)."""
         got = signature(args, kwargs)
         if got is None:
             return False
@@ -216,10 +229,10 @@ def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = ()):
             prog = None if folder is None else program(folder, key, treedef, passed, stat)
             if prog is None:
                 jitted.lower(*args, **kwargs).compile()
-            elif prog[2]:
+            elif prog[2] and not load:
                 # read from its file: an earlier process compiled it, so the compile cache
                 # has it and the call's lookup is all that is left (a warm-up would only
-                # move that lookup into this thread, beside the caller's work)
+                # move that lookup into this thread, beside the caller's work: prefetch)
                 return False
             else:
                 prog[0].lower(*leaves).compile()
@@ -234,6 +247,7 @@ def exported_jit(fn=None, *, static_argnames: tuple[str, ...] = ()):
 
     call.jitted = jitted
     call.warm = warm
+    call.prefetch = prefetch
     # programs made so far (the tests' "no recompilation" checks): one per signature kept
     # here, plus those the plain jit made
     call._cache_size = lambda: sum(v is not None for v in memo.values()) + jitted._cache_size()

@@ -268,6 +268,49 @@ def test_a_warm_up_of_a_program_an_earlier_process_compiled_does_nothing(tmp_pat
     assert abs(float(first[1]) - 3.0 * np.cos(0.3)) < 1e-15  # of libm's)
 
 
+def test_a_prefetch_loads_what_an_earlier_process_compiled_and_the_call_finds_it(tmp_path,
+                                                                                 cache):
+    """``prefetch`` of a program read from its file looks its executable up in the compile
+    cache in the prefetching thread: the call after it neither lowers nor looks up again."""
+    mod = tmp_path / "prefetchmod.py"
+    mod.write_text(textwrap.dedent('''
+        import threading
+        import jax.numpy as jnp
+        import numpy as np
+        from jax._src import compiler
+        import ident
+        from ident.core.aot import exported_jit
+
+        @exported_jit
+        def thrice(x):
+            return 3.0 * jnp.cos(x) + jnp.sin(2.0 * x)
+
+        lookups = []
+        real = compiler.compile_or_get_cached
+        def counted(*a, **k):
+            lookups.append(threading.current_thread().name)
+            return real(*a, **k)
+        compiler.compile_or_get_cached = counted
+
+        if __name__ == "__main__":
+            x = np.asarray(0.3)  # (jnp.asarray would compile a program of its own)
+            t = threading.Thread(target=lambda: print(thrice.prefetch(x)), name="prefetcher")
+            t.start()
+            t.join()
+            print(repr(float(thrice(x))), sorted(set(lookups)), len(lookups))
+    '''))
+
+    def run():
+        return subprocess.run([sys.executable, str(mod)], check=True, capture_output=True,
+                              text=True).stdout.split("\n")
+
+    first, second = run(), run()
+    assert first[0] == "True" and second[0] == "True"  # compiled, then loaded
+    # in the second process every lookup ran in the prefetching thread, none in the call
+    assert second[1].split(" ", 1)[1] == "['prefetcher'] 1", second
+    assert first[1].split()[0] == second[1].split()[0]  # the same program, the same result
+
+
 def _norm_gap(a, b):
     return jnp.sum((a.lever_length - b.lever_length) ** 2)
 
