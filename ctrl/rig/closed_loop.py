@@ -255,6 +255,10 @@ def _chunked(init, run, plant_cfg, controller, profile, n_cycles, key, sensor_cf
         if on_chunk is not None:
             on_chunk(min(k0 + chunk_steps, n), n)
     axis = np.ndim(parts[0].t) - 1  # the time axis (after any vmap batch axes)
+    if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(parts[0])):
+        # inside a trace (simulate under jax.vmap or jit): joined in the traced program
+        return jax.tree.map(lambda *xs: jnp.concatenate(xs, axis=axis)[
+            (slice(None),) * axis + (slice(0, n),)], *parts)
     # joined on the host (device ops here would compile one program per leaf shape)
     return jax.tree.map(lambda *xs: to_device(np.take(
         np.concatenate([np.asarray(x) for x in xs], axis=axis), np.arange(n), axis=axis)),

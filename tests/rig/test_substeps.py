@@ -165,3 +165,25 @@ def test_batch_split_over_two_devices_equals_vmap():
                        env=env, cwd=ROOT, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
     assert "split ok" in r.stdout
+
+
+@pytest.mark.slow
+def test_chunked_run_under_vmap_equals_the_unchunked_one():
+    """``simulate`` with ``chunk_steps`` joins its chunks on the host, and inside a trace
+    (``jax.vmap`` over seeds, as ``benchmarks/bench_sim.py``'s baseline does) in the traced
+    program: exactly the samples of the vmapped run in one scan, and those of each seed's
+    run alone within 1e-9 (a batched and an unbatched program round differently and the
+    closed loop carries that forward: up to 6e-11 relative in the torques after 50
+    samples, measured; the encoder readings are equal)."""
+    prof = ident.iso14242_walking()
+    cfg, ctl, sens = default_plant_config(), default_collector(prof), SensorConfig.default()
+    keys = jax.random.split(jax.random.PRNGKey(7), 2)
+    lanes = jax.vmap(lambda k: simulate(cfg, ctl, prof, 0.05, k, sens, chunk_steps=20))(keys)
+    whole = jax.vmap(lambda k: simulate(cfg, ctl, prof, 0.05, k, sens))(keys)
+    assert lanes.tau.shape == (2, 50, 3)  # 3 chunks of 20, the last one cut
+    for a, b in zip(jax.tree.leaves(lanes), jax.tree.leaves(whole), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    one = simulate(cfg, ctl, prof, 0.05, keys[1], sens, chunk_steps=20)
+    for a, b in zip(jax.tree.leaves(one), jax.tree.leaves(lanes), strict=True):
+        np.testing.assert_allclose(np.asarray(b)[1], np.asarray(a), rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal(np.asarray(lanes.meas.theta)[1], np.asarray(one.meas.theta))
