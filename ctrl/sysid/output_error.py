@@ -757,7 +757,7 @@ same bits as on all windows (each window's rows depend on that window alone), bu
 evaluations side by side keep XLA's two threads each on its own work, where one evaluation
 hands every time step's small kernels between them: the default pipeline's 72 windows took
 257-280 ms in two parts of 36 against 328-520 ms whole (three or four parts: 328-436 ms;
-the residual alone, a fifth of the work per step, is faster whole: 39-43 against 58-70 ms)."""
+the residual alone, about a tenth of the work, is faster whole: 39-43 against 58-70 ms)."""
 
 _PARTS_POOL: list = []
 _PARTS_LOCK = threading.Lock()
