@@ -40,6 +40,7 @@ into the intervals (:class:`Nuisance`), to first order.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import threading
@@ -759,8 +760,10 @@ hands every time step's small kernels between them: the default pipeline's 72 wi
 257-280 ms in two parts of 36 against 328-520 ms whole (three or four parts: 328-436 ms;
 the residual alone, about a tenth of the work, is faster whole: 39-43 against 58-70 ms)."""
 
-_PARTS_POOL: list = []
-_PARTS_LOCK = threading.Lock()
+@functools.lru_cache(maxsize=1)
+def _parts_pool() -> ThreadPoolExecutor:
+    """The worker threads that evaluate the Jacobian's parts (one per process, made on use)."""
+    return ThreadPoolExecutor(JACOBIAN_PARTS, thread_name_prefix="hipsim-jacobian")
 
 
 def _jacobian_parts() -> int:
@@ -788,11 +791,7 @@ def _res_jac_parts(rj, struct, key, u, parts: list[_Args], n_data: int):
     if len(parts) == 1:
         r, J = rj(struct, key, u, parts[0])
         return np.asarray(r), np.asarray(J)
-    with _PARTS_LOCK:
-        if not _PARTS_POOL:
-            _PARTS_POOL.append(ThreadPoolExecutor(JACOBIAN_PARTS,
-                                                  thread_name_prefix="hipsim-jacobian"))
-    outs = list(_PARTS_POOL[0].map(
+    outs = list(_parts_pool().map(
         lambda p: tuple(np.asarray(x) for x in rj(struct, key, u, p)), parts))
     h = n_data // len(parts)
     r = np.concatenate([o[0][:h] for o in outs] + [outs[0][0][h:]])

@@ -143,13 +143,16 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
             f"{cfg.identify.holdout_cycles} held-out cycles")
         warmed: list[bool] = []
 
-        def warm_once():
+        def warm_once(at_figures: bool = False):
             from ident.core.aot import compiling_here
 
-            # once; not where everything so far came from the cache (nothing to compile)
-            if not warmed and compiling_here():
-                warmed.append(True)
-                _warm_comparison(cfg)
+            # once: compiled where this process compiles; in a warm process (everything so
+            # far from the cache) only at the figures, loaded from the cache beside them
+            # (their drawing keeps one core busy, the loading the other)
+            if warmed or not (at_figures or compiling_here()):
+                return
+            warmed.append(True)
+            _warm_comparison(cfg, prefetch=not compiling_here())
 
         ident_run = identify_rig_log(
             tmp / "data" / "log.csv", solvers=methods, prep=PrepConfig(
@@ -161,12 +164,8 @@ def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<
                 torque_calibration_std=cfg.identify.torque_calibration_std),
             prior_rel_std=cfg.identify.prior_rel_std or None, structure=cfg.identify.model,
             progress=lambda label: _stage_label(label, say, warm_once), draw_ahead=True)
-        warm_once()  # a fit without output error: the comparison compiles beside the report
-        if not warmed:
-            # a warm process: the comparison's programs are loaded from the cache beside the
-            # figures (their drawing keeps one core busy, the loading the other)
-            warmed.append(True)
-            _warm_comparison(cfg, prefetch=True)
+        # a fit without output error: the comparison compiles (or loads) beside the report
+        warm_once(at_figures=True)
         mark("identify: writing the report and figures")
         status = write_identify_run(ident_run, tmp / "identify")
         if status.get("params") is not None:
