@@ -9,12 +9,14 @@ the ``stribeck`` structure (Coulomb and Stribeck level per screw, Stribeck veloc
 width), everything else at the truth (this isolates the output-error step; the study
 ``experiments.studies.reversal_friction`` runs the whole chain).
 
-1. Same fit, same start (+20 % on every parameter), timed after a warm-up fit each (compile
-   excluded), in this process: ``jacobian="exact"`` (forward mode through the closed-loop
-   scan) against ``jacobian="fd"`` (forward differences, K + 1 rollouts per Jacobian, the
-   MuJoCo sysid / BIRDy approach). Prints both times, the ratio, the iterations and the
-   largest difference of the two estimates in stated std.
-2. ``--starts`` random starts, every parameter at truth x U(0.5, 1.5) (exact Jacobians):
+1. Same fit, same start (+20 % on every parameter), in this process, each Jacobian's first
+   fit (with its compile) and a second one timed after it: ``jacobian="central"`` (the
+   default: central differences of the compiled residual, 2 K residuals per Jacobian, no
+   program of its own), ``jacobian="exact"`` (forward mode through the closed-loop scan) and
+   ``jacobian="fd"`` (forward differences, K + 1 vmapped rollouts, the MuJoCo sysid / BIRDy
+   approach). Prints the times, the ratios to the exact fit, the iterations and the largest
+   difference of each estimate and std from the exact fit's.
+2. ``--starts`` random starts, every parameter at truth x U(0.5, 1.5) (the default Jacobian):
    how many converge, the Jacobian evaluations, and the spread of the optima in stated std.
 """
 
@@ -59,37 +61,40 @@ def main(argv=None) -> int:
 
     s20 = truth * 1.2
     res = {}
-    for jac in ("exact", "fd"):
+    for jac in ("central", "exact", "fd"):
         t0 = time.perf_counter()
         fit(s20, jac)
-        warm = time.perf_counter() - t0
+        first = time.perf_counter() - t0
         t0 = time.perf_counter()
         f = fit(s20, jac)
         res[jac] = (time.perf_counter() - t0, f)
-        print(f"{jac:5s}: {res[jac][0]:6.2f} s after compile (first call {warm:.1f} s), "
+        print(f"{jac:7s}: {res[jac][0]:6.2f} s after compile (first call {first:.1f} s), "
               f"{f.iterations} Jacobians, {f.code.name}, cost {f.cost:.4g}")
     te, fe = res["exact"]
-    tf, ff = res["fd"]
-    print(f"ratio fd / exact: {tf / te:.2f}; estimates differ by at most "
-          f"{np.max(np.abs(fe.values - ff.values) / fe.std):.3f} std")
+    for jac in ("central", "fd"):
+        tj, fj = res[jac]
+        print(f"{jac} / exact: time ratio {tj / te:.2f}; estimates differ by at most "
+              f"{np.max(np.abs(fe.values - fj.values) / fe.std):.2e} std, std by at most "
+              f"{np.max(np.abs(fj.std / fe.std - 1)):.2e} of it")
     rng = np.random.default_rng(args.seed)
     vals, its, codes, times = [], [], [], []
     for _ in range(args.starts):
         start = truth * rng.uniform(0.5, 1.5, truth.size)
         t0 = time.perf_counter()
-        f = fit(start, "exact")
+        f = fit(start, "central")
         times.append(time.perf_counter() - t0)
         vals.append(f.values)
         its.append(f.iterations)
         codes.append(f.code.name)
     vals = np.array(vals)
-    spread = (vals.max(axis=0) - vals.min(axis=0)) / fe.std
+    fc = res["central"][1]
+    spread = (vals.max(axis=0) - vals.min(axis=0)) / fc.std
     print(f"{args.starts} random starts (+-50 %): {codes.count('SUCCESS')} converged; "
           f"Jacobian evaluations {min(its)}-{max(its)}; fit time median "
           f"{np.median(times):.1f} s; spread of the optima (max - min) / std per parameter: "
           + ", ".join(f"{x:.2f}" for x in spread))
     print("error of the optimum from the +20 % start, % of truth: "
-          + ", ".join(f"{x:+.2f}" for x in 100 * (fe.values / truth - 1)))
+          + ", ".join(f"{x:+.2f}" for x in 100 * (fc.values / truth - 1)))
     return 0
 
 

@@ -738,6 +738,15 @@ def _res_jac_exact(struct, info_key, u, a):
     return r, J
 
 
+JACOBIANS = ("central", "exact", "fd")
+"""The output error's Jacobians. ``"central"`` (the default) evaluates the residual's own
+compiled program 2 K times per Jacobian, a few at a time, and needs no program of its own:
+the exact forward-mode Jacobian's program took 3.2 s of tracing and 7-9 CPU-s of compiling
+in a cold ``hipsim identify``, its central differences agree with it to 8e-7 of each
+column's norm (:data:`CENTRAL_STEP`), and on the default windows they take about as long
+per Jacobian. ``"exact"`` is the tests' truth; ``"fd"`` the benchmark's forward
+differences."""
+
 FD_STEP = 1e-6
 """Forward-difference step in the log variables (a relative step of 1e-6 in each value)."""
 
@@ -749,6 +758,66 @@ def _res_jac_fd(struct, info_key, u, a):
     pts = jnp.concatenate([u[None], u[None] + FD_STEP * jnp.eye(u.shape[0])], axis=0)
     rs = jax.vmap(lambda v: _residual_shared(struct, info_key, v, a))(pts)
     return rs[0], ((rs[1:] - rs[0]) / FD_STEP).T
+
+
+CENTRAL_STEP = 1e-3
+"""Central-difference step of the default Jacobian (``jacobian="central"``), in the log
+variables (a relative step of 1e-3 in each value). The residual of a closed-loop rollout
+carries rounding noise of about 8e-10 of a column's norm, so the columns' error is that
+noise over the step plus the step's truncation (of order step^2): measured against the
+exact forward-mode Jacobian on the 5-cycle default log, 2.4e-7-7.9e-7 of each column's norm
+at 1e-3, 7.7e-6 at 1e-4 and 7.7e-5 at 1e-5 (noise) and 6.9e-6 at 3e-3 (truncation)."""
+
+
+@functools.lru_cache(maxsize=1)
+def _eval_pool() -> ThreadPoolExecutor:
+    """The worker threads that evaluate the compiled residual at several points at once (the
+    central differences and the nuisance Jacobian; one pool per process, made on use)."""
+    return ThreadPoolExecutor(min(4, os.cpu_count() or 1), thread_name_prefix="hipsim-res")
+
+
+def _residuals_at(res, points) -> list[np.ndarray]:
+    """``res(x)`` as numpy arrays for every ``x`` in ``points``, a few at a time: the points
+    are independent and each evaluation alone hands its small kernels between XLA's threads,
+    so two or more at once keep both cores busy (the same program and inputs, so the same
+    bits: 28 residuals of the default windows took 0.70-0.76 s one after another and
+    0.44-0.46 s a few at a time)."""
+    return list(_eval_pool().map(lambda x: np.asarray(res(x)), points))
+
+
+def _res_jac_central(struct, info_key, u, a: _Args, free, r_at_u=None):
+    """Residual (R,) at ``u`` (K,) and its Jacobian (R, len(free)) along the coordinates
+    ``free``: the data rows by central differences of the compiled residual
+    (:data:`CENTRAL_STEP`; 2 len(free) evaluations, :func:`_residuals_at`), the prior rows
+    exactly ((value - mean) / std with value = scale exp(u)). ``r_at_u``: the residual at
+    ``u`` where the caller has it (else it is evaluated with the others)."""
+    u = np.asarray(u, dtype=np.float64)
+    free = np.asarray(free)
+    r, J = _central_differences(lambda x: _res(struct, info_key, jnp.asarray(x), a), u, free,
+                                r_at_u)
+    n_prior = int(np.shape(a.scale)[0])
+    J[-n_prior:] = 0.0
+    J[J.shape[0] - n_prior + free, np.arange(len(free))] = (
+        np.asarray(a.scale)[free] * np.exp(u[free]) * np.asarray(a.prior_isd)[free])
+    return r, J
+
+
+def _central_differences(res, u, free, r_at_u=None):
+    """``(r, J)`` at ``u`` (K,): ``r = res(u)`` (or ``r_at_u``) and the central differences
+    (R, len(free)) of ``res`` along the coordinates ``free``, with :data:`CENTRAL_STEP`."""
+    pts = []
+    for k in free:
+        for sgn in (1.0, -1.0):
+            x = u.copy()
+            x[k] += sgn * CENTRAL_STEP
+            pts.append(x)
+    if r_at_u is None:
+        pts.append(u)
+    rs = _residuals_at(res, pts)
+    r = rs[-1] if r_at_u is None else np.asarray(r_at_u)
+    J = np.stack([(rs[2 * j] - rs[2 * j + 1]) / (2.0 * CENTRAL_STEP)
+                  for j in range(len(free))], axis=1)
+    return r, J
 
 
 JACOBIAN_PARTS = 2
@@ -892,13 +961,7 @@ def _nuisance_jac(res, params: Params, plant: PlantConfig, nuisance: Nuisance, a
 
     jobs = [(i, sgn * h) for i, h in zip(nuisance.index, steps, strict=True)
             for sgn in (1.0, -1.0)]
-    # the 2 n evaluations are independent: a few at a time (the same program and inputs, so
-    # the same bits) keep both cores busy, where one evaluation alone hands its small kernels
-    # between XLA's threads (28 residuals of the default windows: 0.70-0.76 s one after
-    # another, 0.44-0.46 s two at a time)
-    with ThreadPoolExecutor(min(4, os.cpu_count() or 1),
-                            thread_name_prefix="hipsim-nuisance") as pool:
-        rs = list(pool.map(at, jobs))
+    rs = _residuals_at(at, jobs)  # the 2 n evaluations are independent
     cols = [(rs[2 * j] - rs[2 * j + 1]) / (2.0 * h) for j, h in enumerate(steps)]
     return np.stack(cols, axis=1)
 
@@ -976,7 +1039,7 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
                      pre_s: float = 0.02, post_s: float | None = None, max_steps: int = 30,
                      xtol: float = 1e-8, ftol: float = 1e-13,
                      fisher_limit: float = IDENTIFIABLE_REL_STD,
-                     jacobian: str = "exact", data: OEData | None = None,
+                     jacobian: str = "central", data: OEData | None = None,
                      nuisance: Nuisance | None = None, source: str = "log") -> OEFit:
     """Fit the reversal friction of a log by output error through the closed loop.
 
@@ -994,7 +1057,9 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
         cutoff_hz, pre_s, post_s: :func:`oe_data_from_log`.
         max_steps: most Jacobian evaluations; xtol, ftol: see :func:`_levenberg_marquardt`.
         fisher_limit: :data:`IDENTIFIABLE_REL_STD`.
-        jacobian: ``"exact"`` (forward mode) or ``"fd"`` (forward differences; benchmark).
+        jacobian: one of :data:`JACOBIANS`: ``"central"`` (central differences of the
+            compiled residual, :data:`CENTRAL_STEP`), ``"exact"`` (forward mode through the
+            rollout, a program of its own) or ``"fd"`` (forward differences, vmapped).
         data: precomputed :func:`oe_data_from_log` data (skips the windows' preparation).
         nuisance: inverse-model parameters taken as known whose covariance is added to the
             estimates' (linearised: G cov G^T with G the estimates' response to them).
@@ -1018,8 +1083,8 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
             raise ValueError(f"structure: expected one of {sorted(OE_STRUCTURES)}, got "
                              f"{structure!r}")
         structure = OE_STRUCTURES[structure]
-    if jacobian not in ("exact", "fd"):
-        raise ValueError(f"jacobian: expected 'exact' or 'fd', got {jacobian!r}")
+    if jacobian not in JACOBIANS:
+        raise ValueError(f"jacobian: expected one of {JACOBIANS}, got {jacobian!r}")
     info = collector_info(log.meta, source) if info is None else info
     plant = _fit_plant(plant, params, structure)
     if data is None:
@@ -1048,35 +1113,52 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
     pisd = np.asarray([1.0 / prior[n][1] if n in prior else 0.0 for n in names])
     a = _fit_args(params, plant, data, scale, pm, pisd)
     data = a.data
-    rj = _res_jac_exact if jacobian == "exact" else _res_jac_fd
     n_data = 3 * int(np.prod(np.shape(data.mask)))
 
     def embed(v, free):
         full = np.zeros(K)
         full[free] = v
-        return jnp.asarray(full)
+        return full
 
     def rows(r, free):  # data rows, then the prior rows of the free parameters
         return np.concatenate([r[:n_data], r[n_data:][free]])
 
-    parts = _window_parts(a, _jacobian_parts())
+    last: dict = {}  # the latest residual (the LM's accepted trial is where J is next taken)
 
-    def res_jac(v, free):
-        r, J = _res_jac_parts(rj, structure, key, embed(v, free), parts, n_data)
-        keep = np.r_[np.arange(n_data), n_data + free]
-        return rows(r, free), J[keep][:, free]
+    def res_full(x):
+        got = last.get(x.tobytes())
+        if got is None:
+            got = np.asarray(_res(structure, key, jnp.asarray(x), a))
+            last.clear()
+            last[x.tobytes()] = got
+        return got
+
+    if jacobian == "central":
+        def res_jac(v, free):
+            x = embed(v, free)
+            r, J = _res_jac_central(structure, key, x, a, free, last.get(x.tobytes()))
+            return rows(r, free), J[np.r_[np.arange(n_data), n_data + free]]
+    else:
+        rj = _res_jac_exact if jacobian == "exact" else _res_jac_fd
+        parts = _window_parts(a, _jacobian_parts())
+
+        def res_jac(v, free):
+            r, J = _res_jac_parts(rj, structure, key, jnp.asarray(embed(v, free)), parts,
+                                  n_data)
+            keep = np.r_[np.arange(n_data), n_data + free]
+            return rows(r, free), J[keep][:, free]
 
     # the residual's program is compiled here first unless it is compiled or compiling
     # already (a warm-up thread, :func:`warm_output_error`, compiles the Jacobian's first and
     # this one after it: compiling it here meanwhile takes it off the path)
-    _res.warm(structure, key, embed(np.zeros(K), np.arange(K)), a)
+    _res.warm(structure, key, jnp.asarray(np.zeros(K)), a)
     struct, held = structure, ()
     free = np.arange(K)
     rel_cr_all = np.full(K, np.nan)
     for first in (True, False):
         fitted = tuple(names[k] for k in free)
         u, ok, n_jac, c0, c1, r, J = _levenberg_marquardt(
-            lambda v, f=free: rows(np.asarray(_res(structure, key, embed(v, f), a)), f),
+            lambda v, f=free: rows(res_full(embed(v, f)), f),
             lambda v, f=free: res_jac(v, f), np.zeros(len(free)), max_steps, xtol, ftol)
         diverged = not (math.isfinite(c1) and c1 <= DIVERGENCE_FACTOR * c0)
         if diverged:
@@ -1096,7 +1178,7 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
                 free = np.asarray([k for k in range(K) if names[k] not in set(weak)])
                 continue
         break
-    u_full = embed(u, free)
+    u_full = jnp.asarray(embed(u, free))
     if nuisance is not None and len(nuisance.index) and not diverged and np.all(
             np.isfinite(cov_rob)):
         Jn = _nuisance_jac(lambda a1: rows(np.asarray(_res(structure, key, u_full, a1)), free),
@@ -1112,7 +1194,7 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
     p_fit, pl_fit = _set(params, plant, names, jnp.asarray(values))
     # the RMS command residual per screw at the estimate, from the data rows of the residual
     # there (r = (sim - u) sqrt_w mask), without a rollout program of its own
-    r_fit = np.asarray(_res(structure, key, u_full, a))[:n_data].reshape(m.shape[:2] + (3,))
+    r_fit = res_full(np.asarray(u_full))[:n_data].reshape(m.shape[:2] + (3,))
     rms = np.sqrt(np.sum((r_fit / np.asarray(data.sqrt_w)) ** 2, axis=(0, 1)) / m.sum())
     if diverged:
         code, msg = IdentCode.DIVERGED, (f"diverged: final cost {c1:.3g} > "
@@ -1157,7 +1239,7 @@ def _fit_args(params: Params, plant: PlantConfig, data: OEData, scale, prior_mea
 def warm_output_error(log, params: Params, plant: PlantConfig, structure: OEStructure | str,
                       *, info: CollectorInfo | None = None, cutoff_hz: float = 200.0,
                       pre_s: float = 0.02, post_s: float | None = None,
-                      jacobian: str = "exact", data: OEData | None = None,
+                      jacobian: str = "central", data: OEData | None = None,
                       source: str = "log", prefetch: bool = False) -> bool:
     """Compile the residual and Jacobian programs that :func:`fit_output_error` will use on
     ``log``, without running them (``ident.core.aot``'s ``warm``).
@@ -1186,9 +1268,11 @@ def warm_output_error(log, params: Params, plant: PlantConfig, structure: OEStru
         a = _fit_args(params, plant, data, k, 0.0 * k, 0.0 * k)
         key = _info_key(info)
         u = jnp.asarray(np.zeros(len(structure.fitted)))
-        rj = _res_jac_exact if jacobian == "exact" else _res_jac_fd
         w = (lambda f: f.prefetch) if prefetch else (lambda f: f.warm)
-        jac = w(rj)(structure, key, u, _window_parts(a, _jacobian_parts())[0])
+        jac = False  # the central differences evaluate the residual's program
+        if jacobian != "central":
+            rj = _res_jac_exact if jacobian == "exact" else _res_jac_fd
+            jac = w(rj)(structure, key, u, _window_parts(a, _jacobian_parts())[0])
         res = w(_res)(structure, key, u, a)  # (the fit may be compiling it already)
         return jac or res
     except (ValueError, KeyError, TypeError):

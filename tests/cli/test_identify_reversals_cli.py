@@ -34,11 +34,12 @@ def test_identify_auto_runs_output_error_and_writes_its_report(rig_dir, tmp_path
     rc = main(["identify", str(rig_dir), "--out", str(out), "--no-validation-profile",
                "--no-progress"])
     assert rc == 0
-    # the warm-up thread compiled the residual, the Jacobian and the two validation
-    # rollouts (smooth, stribeck) with the signatures the stages then called: a warm-up that
-    # missed them would leave a second program of each (fewer: compiled by earlier tests)
+    # the warm-up thread compiled the residual and the two validation rollouts (smooth,
+    # stribeck) with the signatures the stages then called: a warm-up that missed them would
+    # leave a second program of each (fewer: compiled by earlier tests); the Jacobian is the
+    # residual's central differences, with no program of its own
     grown = [f._cache_size() - b for f, b in zip(progs, before, strict=True)]
-    assert grown[0] <= 1 and grown[1] <= 1 and grown[2] <= 2, grown
+    assert grown[0] <= 1 and grown[1] == 0 and grown[2] <= 2, grown
     text = capsys.readouterr().out
     assert "output error (stribeck)" in text and "held-out simulation" in text
     for name in ("params.json", "report.md", "reversals.png", "friction.png", "reversal.json"):

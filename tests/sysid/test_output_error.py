@@ -186,6 +186,75 @@ def test_the_jacobian_in_parts_is_the_jacobian_on_all_windows(rig_log):
 
 
 @pytest.mark.slow
+def test_the_central_differences_match_the_exact_jacobian(rig_log):
+    """The fits' default Jacobian (``jacobian="central"``: central differences of the
+    compiled residual) against forward mode through the rollout, with a prior row on every
+    parameter: the data rows agree to within 5e-6 of each column's norm (the residual's
+    rounding noise over the step plus the step's truncation: 2.4e-7-7.9e-7 measured on the
+    5-cycle default log; 6x margin for another log and point), the prior rows exactly up to
+    rounding; only the requested columns come back."""
+    import jax.numpy as jnp
+
+    log, plant = rig_log
+    info = oe.collector_info(log.meta)
+    pm = model_params(plant)
+    st = _LEVELS
+    data, _ = oe.oe_data_from_log(log, pm, info)
+    fp = oe._fit_plant(model_plant(pm, info, "smooth"), pm, st)
+    k = len(st.fitted)
+    scale = np.r_[np.asarray(pm.screw_stribeck), float(pm.screw_stribeck_velocity)]
+    a = oe._fit_args(pm, fp, data, scale, 0.9 * scale, 1.0 / (0.1 * scale))
+    key = oe._info_key(info)
+    u = np.linspace(-0.2, 0.3, k)
+    n_data = 3 * int(np.prod(np.shape(data.mask)))
+    r0, J0 = (np.asarray(x) for x in oe._res_jac_exact(st, key, jnp.asarray(u), a))
+    free = np.array([0, 2, 3])
+    r, J = oe._res_jac_central(st, key, u, a, free)
+    # the residual's program and the Jacobian's (its primal fused otherwise) at the same
+    # point: the same values up to rounding through the closed loop (1.3e-11 measured on
+    # rows of order 1)
+    np.testing.assert_allclose(r, r0, rtol=0, atol=1e-9 * np.abs(r0).max())
+    assert J.shape == (n_data + k, len(free))
+    Je = J0[:, free]
+    norm = np.linalg.norm(Je[:n_data], axis=0)
+    assert np.all(norm > 0)
+    err = np.linalg.norm(J[:n_data] - Je[:n_data], axis=0) / norm
+    assert np.all(err < 5e-6), err
+    np.testing.assert_allclose(J[n_data:], Je[n_data:], rtol=1e-13, atol=0)
+    # the residual the caller already has is used, not evaluated again
+    r2, J2 = oe._res_jac_central(st, key, u, a, free, r_at_u=r0 + 1.0)
+    np.testing.assert_array_equal(r2, r0 + 1.0)
+    np.testing.assert_array_equal(J2, J)
+
+
+@pytest.mark.slow
+def test_the_default_and_the_exact_jacobian_reach_the_same_fit(rig_log):
+    """The same fit with the central differences and with the exact Jacobian: the same
+    optimum (the residual is the same; the LM stops within xtol = 1e-8 of it: estimates
+    within 1e-6 relative) and the same covariance to the Jacobian's accuracy (std within
+    1e-4 relative; 1.3e-6 measured on the 5-cycle log's identify)."""
+    log, plant = rig_log
+    info = oe.collector_info(log.meta)
+    pm = model_params(plant)
+    st = _LEVELS
+    truth = np.r_[np.asarray(pm.screw_stribeck), float(pm.screw_stribeck_velocity)]
+    start = dict(zip(st.fitted, truth * np.array([1.2, 0.9, 1.1, 0.8]), strict=True))
+    fits = {j: oe.fit_output_error(log, pm, model_plant(pm, info, "smooth"), st, info=info,
+                                   start=start, jacobian=j) for j in ("central", "exact")}
+    c, e = fits["central"], fits["exact"]
+    assert c.code == e.code == IdentCode.SUCCESS, (c.message, e.message)
+    np.testing.assert_allclose(c.values, e.values, rtol=1e-6)
+    np.testing.assert_allclose(c.std, e.std, rtol=1e-4)
+    assert abs(c.iterations - e.iterations) <= 1
+
+
+def test_an_unknown_jacobian_is_refused_by_name():
+    plant = default_plant_config()
+    with pytest.raises(ValueError, match=r"jacobian: expected one of .*central.*got 'jvp'"):
+        oe.fit_output_error(None, model_params(plant), plant, "stribeck", jacobian="jvp")
+
+
+@pytest.mark.slow
 def test_a_non_finite_start_is_reported_as_diverged_never_nan(rig_log):
     log, plant = rig_log
     info = oe.collector_info(log.meta)
