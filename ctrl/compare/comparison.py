@@ -424,7 +424,7 @@ def warm_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Pr
                     sensor_cfg: SensorConfig | None = None, n_draws: int = 0, *,
                     variants: tuple = DEFAULT_VARIANTS, warmup_s: float = 0.2,
                     identified_lugre: LuGreModel | None = None,
-                    prefetch: bool = False) -> bool:
+                    prefetch: bool = False, programs: str = "all") -> bool:
     """Compile the programs :func:`run_comparison` will run, without running the loops.
 
     For a worker thread (:func:`ident.core.aot.warm_in_background`) started before the
@@ -435,9 +435,16 @@ def warm_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Pr
     python-control). ``n_draws`` stands for a ``cov_draws`` of that many
     draws (0: none). A later :func:`run_comparison` with other shapes compiles its own.
     ``prefetch``: also load the programs an earlier process compiled (``ident.core.aot``'s
-    ``prefetch``), for a warm process. Returns whether every program was compiled (or
+    ``prefetch``), for a warm process. ``programs``: ``"all"``, or one of the independent
+    sets, for warm-up threads at once: ``"lanes"`` (the augmented variants and the draws,
+    which :func:`run_comparison` runs in the calling thread), ``"bank"`` (the structurally
+    different variants, which it runs in a worker thread) or ``"mismatch"`` (the
+    feedforward mismatch after the runs). Returns whether every program was compiled (or
     loaded) here; raises as :func:`run_comparison`.
     """
+    if programs not in ("all", "lanes", "bank", "mismatch"):
+        raise ValueError(f"warm_comparison: programs must be 'all', 'lanes', 'bank' or "
+                         f"'mismatch', got {programs!r}")
     draws = None if not n_draws else jax.tree.map(
         lambda x: jnp.broadcast_to(jnp.asarray(x, jnp.float64), (n_draws,) + jnp.shape(x)),
         identified)
@@ -445,13 +452,17 @@ def warm_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Pr
                draws, variants, warmup_s, identified_lugre)
     m = _chunk_size(pl.n)
     ok = True
-    for programs in ([_lanes_programs(pl)] if pl.lanes is not None else []) + (
-            [_bank_programs(pl)] if pl.bank else []):
-        init, chunk, head, tail = programs
+    lanes = programs in ("all", "lanes") and pl.lanes is not None
+    bank = programs in ("all", "bank") and bool(pl.bank)
+    for progs in ([_lanes_programs(pl)] if lanes else []) + (
+            [_bank_programs(pl)] if bank else []):
+        init, chunk, head, tail = progs
         ok &= (init.prefetch if prefetch else init.warm)(*head)
         carry = init(*head)  # the start state (its program is compiled now: microseconds)
         # k0: a Python int, as _chunked's
         ok &= (chunk.prefetch if prefetch else chunk.warm)(*head, carry, 0, m, *tail)
+    if programs in ("lanes", "bank"):
+        return ok
     # the feedforward mismatch along the first variant's reference ((n, 3) and (n,) host
     # arrays, as the runs return them)
     plant = pl.args[0]

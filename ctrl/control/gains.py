@@ -174,6 +174,15 @@ def reflected_inertia(params: Params, q) -> np.ndarray:
     return out.reshape(q.shape + (3,))
 
 
+def warm_design(params: Params, prefetch: bool = False) -> bool:
+    """Compile the single-pose program of :func:`reflected_inertia` (the largest part of
+    :func:`design_gains`' first call: 2.5 s of compiling) for ``params``' structure, without
+    running it; for a warm-up thread (``ident.core.aot``'s ``warm``; ``prefetch``: also load
+    it where an earlier process compiled it). Returns whether it compiled (or loaded) here."""
+    w = _reflected_inertia.prefetch if prefetch else _reflected_inertia.warm
+    return w(params, jnp.asarray(np.zeros(3)))
+
+
 def target_poles(bandwidth_hz: float, damping: float) -> np.ndarray:
     """The stated continuous poles -zeta w_n +- j w_n sqrt(1 - zeta^2) (2,) [rad/s]."""
     w = 2 * math.pi * bandwidth_hz

@@ -69,7 +69,7 @@ def _warm_comparison(cfg: PipelineConfig, prefetch: bool = False) -> None:
     profile = ident.builtin_profile(c.profile)
     nominal = ident.default_params()
 
-    def job():
+    def job(programs):
         # the static part of the design the compare stage makes (design_gains with these
         # arguments); python-control (and with it pyplot) stays out of this thread
         design = program_design(bandwidth_hz=c.bandwidth_hz, damping=c.damping,
@@ -79,9 +79,20 @@ def _warm_comparison(cfg: PipelineConfig, prefetch: bool = False) -> None:
         warm_comparison(nominal, plant, profile, n_cycles=c.cycles, seed=c.seed,
                         design=design, sensor_cfg=SensorConfig.default(),
                         n_draws=c.uncertainty_samples, variants=variants,
-                        prefetch=prefetch)
+                        prefetch=prefetch, programs=programs)
 
-    warm_in_background(job, lane="warm-compare")
+    def design_job():
+        from ctrl.control.gains import warm_design
+
+        warm_design(nominal, prefetch=prefetch)
+        job("mismatch")
+
+    # the lanes' and the bank's programs are independent (two chains of 6-8 s of compiling
+    # each in a cold run): one thread each; the gain design's and the mismatch's programs
+    # (the first and the last the compare stage needs) in a third
+    warm_in_background(job, "lanes", lane="warm-compare")
+    warm_in_background(job, "bank", lane="warm-compare-bank")
+    warm_in_background(design_job, lane="warm-design")
 
 
 def run_pipeline(cfg: PipelineConfig, out, force: bool = False, source: str = "<defaults>",

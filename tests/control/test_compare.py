@@ -343,7 +343,9 @@ def _programs():
 def test_the_warm_up_compiles_what_a_later_comparison_runs(setup, result):
     """warm_comparison on the nominal parameters and their design, before any
     identification, makes the programs of a comparison of other parameters (their own
-    design, three draws: a signature no other test uses) so that the run compiles none."""
+    design, three draws: a signature no other test uses) so that the run compiles none;
+    its three parts (``programs=``, one warm-up thread each in ``hipsim pipeline``) make
+    every program that ``"all"`` does."""
     import dataclasses
 
     identified, plant, profile, design = setup
@@ -351,8 +353,10 @@ def test_the_warm_up_compiles_what_a_later_comparison_runs(setup, result):
     before = _programs()
     # (what it returns, whether it compiled each program itself, depends on the tests that
     # ran before: a program another worker of the session exported is only looked up)
-    X.warm_comparison(nominal, plant, profile, n_cycles=1, n_draws=3,
-                      design=design_gains(nominal, profile=profile), variants=VARIANTS)
+    for part in ("lanes", "bank", "mismatch"):
+        X.warm_comparison(nominal, plant, profile, n_cycles=1, n_draws=3,
+                          design=design_gains(nominal, profile=profile), variants=VARIANTS,
+                          programs=part)
     warmed = _programs()
     assert warmed[2:4] != before[2:4]  # the lanes of 3 + 2 Params: new programs
     draws = jax.tree.map(lambda *xs: jnp.stack(xs), identified, identified, identified)
@@ -370,6 +374,28 @@ def test_the_warm_up_compiles_what_a_later_comparison_runs(setup, result):
     assert _programs() == warmed
     ratio = _rms(res2, "plain-pd") / _rms(res, "plain-pd")
     assert 0.3 < ratio < 0.8, ratio
+
+
+def test_warm_comparison_refuses_an_unknown_program_set(setup):
+    identified, plant, profile, design = setup
+    with pytest.raises(ValueError, match="programs must be 'all', 'lanes', 'bank' or "
+                                         "'mismatch', got 'variants'"):
+        X.warm_comparison(identified, plant, profile, design=design, programs="variants")
+
+
+def test_the_design_warm_up_compiles_the_program_design_gains_runs():
+    """``warm_design`` compiles the reflected inertia's single-pose program with the
+    signature ``design_gains`` calls it with: after a design (of other values), the warm-up
+    adds no program (one of another signature would be a second program)."""
+    from ctrl.control import gains as G
+
+    nominal = ident.default_params()
+    other = nominal.replace(platform_mass=1.1 * nominal.platform_mass)
+    d = design_gains(other, profile=ident.iso14242_walking())
+    n = G._reflected_inertia._cache_size()
+    assert n >= 1 and d.stable
+    G.warm_design(nominal)
+    assert G._reflected_inertia._cache_size() == n
 
 
 def test_the_program_design_is_what_the_programs_hold_of_a_designed_one():
