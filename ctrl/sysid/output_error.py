@@ -19,9 +19,11 @@ from the logged state at the window's start (screw angles from the encoders, rat
 filtered derivatives at a time when every screw is turning fast, where they are accurate),
 and the simulated command is compared with the replayed one (multiple shooting: one short
 rollout per window, all windows in one vmapped ``lax.scan``). The fitted parameters enter
-through ``ctrl.rig.plant.plant_integrate``; the Jacobian is exact (``jax.jacfwd`` straight
-through the scan) and the Levenberg-Marquardt loop runs on the host around the jitted
-residual and Jacobian (:func:`_levenberg_marquardt`). Windows do not overlap, so their residuals
+through ``ctrl.rig.plant.plant_integrate``; the Jacobian is, by default, the central
+differences of the jitted residual (:data:`JACOBIANS`: within 8e-7 of the exact one by
+``jax.jacfwd`` straight through the scan, which stays as ``jacobian="exact"``, and without a
+program of its own), and the Levenberg-Marquardt loop runs on the host around them
+(:func:`_levenberg_marquardt`). Windows do not overlap, so their residuals
 are independent, and the covariance is the cluster-robust (sandwich) one over windows: the
 residual within a window is correlated (it is the closed loop's response to a model error
 or to the load noise), which the plain Gauss-Newton covariance would ignore.

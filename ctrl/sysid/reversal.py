@@ -170,7 +170,8 @@ def _training_windows(log, structure: str, nominal: Params, prep, info: Collecto
 def _warm(train, data, log, structure: str, nominal: Params, prep, info: CollectorInfo,
           oe_options: dict, source: str) -> None:
     """Compile the programs of :func:`identify_reversals`' later stages (the output-error
-    residual and Jacobian on the training windows, the validation rollouts of the held-out
+    residual, and Jacobian where it has its own program, on the training windows, the
+    validation rollouts of the held-out
     cycles) from the log and the nominal parameters, without running them; for the warm-up
     thread (:func:`ident.core.aot.warm_in_background`), while the inverse model is fitted.
     The programs depend on the shapes of the windows, which come from the log and the
