@@ -100,28 +100,6 @@ def identified_lugre(params_path: Path):
                          f"(names and values with lugre_sigma0, lugre_sigma1): {e}") from None
 
 
-def _warm_comparison(identified, plant, profile, args, draws, variants, lugre) -> None:
-    """Compile the comparison's programs in warm-up threads (the lanes', the bank's: two
-    independent chains) while this thread designs the gains (the reflected inertia's program
-    and python-control): the programs hold the design's static part only
-    (:func:`ctrl.compare.program_design` of the same arguments), not the gains. A process
-    whose programs an earlier one compiled loads them there instead (``prefetch``). The run
-    compiles whatever the warm-up missed; the results are the same either way."""
-    import jax
-
-    from ctrl.compare import program_design, warm_comparison
-    from ctrl.rig.sensors import SensorConfig
-    from ident.core.aot import warm_in_background
-
-    n = 0 if draws is None else int(jax.tree.leaves(draws)[0].shape[0])
-    design = program_design(bandwidth_hz=args.bandwidth_hz)  # design_gains' other defaults
-    for part, lane in (("lanes", "warm-compare"), ("bank", "warm-compare-bank")):
-        warm_in_background(warm_comparison, identified, plant, profile, n_cycles=args.cycles,
-                           seed=args.seed, design=design, sensor_cfg=SensorConfig.default(),
-                           n_draws=n, variants=variants, identified_lugre=lugre,
-                           prefetch=True, programs=part, lane=lane)
-
-
 def run(args) -> int:
     import ident
     from ctrl.compare import format_comparison, load_identified, parameter_draws, run_comparison
@@ -160,26 +138,14 @@ def run(args) -> int:
             raise ValueError(f"--drift-size: expected a number > -1, got {args.drift_size}")
         plant = plant.replace(drift=drift_preset(
             drift_name, 0.2 + args.cycles * float(profile.period), args.drift_size))
-    draws, why = parameter_draws(record, args.uncertainty_samples, args.seed,
-                                 params=identified)
-    if why:
-        print(f"hipsim compare: {why}", file=sys.stderr)
-    from ctrl.compare.variants import DEFAULT_VARIANTS
-
-    variants = tuple(DEFAULT_VARIANTS)
-    lugre = identified_lugre(args.params)
-    if args.friction == "lugre":  # the LuGre rig gets its own oracle (and the identified
-        variants += ("augmented-lugre-oracle",)  # LuGre observer when identify fitted one)
-        if lugre is not None:
-            variants += ("augmented-lugre",)
-    if drift_name != "none":  # the drifting rig: online estimates and the drifting truth
-        variants += ("augmented-adaptive", "augmented-drift-oracle")
-    lugre = lugre if args.friction == "lugre" else None
-    _warm_comparison(identified, plant, profile, args, draws, variants, lugre)
     design = design_gains(identified, bandwidth_hz=args.bandwidth_hz, profile=profile)
     if not design.stable:
         raise ValueError(f"the gain design at {args.bandwidth_hz:g} Hz is not stable on the "
                          f"sampled loop:\n{design.summary()}")
+    draws, why = parameter_draws(record, args.uncertainty_samples, args.seed,
+                                 params=identified)
+    if why:
+        print(f"hipsim compare: {why}", file=sys.stderr)
     bars = {}
 
     def progress(stage, done, total):
@@ -194,9 +160,20 @@ def run(args) -> int:
         if done >= total:
             bar.close()
 
+    from ctrl.compare.variants import DEFAULT_VARIANTS
+
+    variants = tuple(DEFAULT_VARIANTS)
+    lugre = identified_lugre(args.params)
+    if args.friction == "lugre":  # the LuGre rig gets its own oracle (and the identified
+        variants += ("augmented-lugre-oracle",)  # LuGre observer when identify fitted one)
+        if lugre is not None:
+            variants += ("augmented-lugre",)
+    if drift_name != "none":  # the drifting rig: online estimates and the drifting truth
+        variants += ("augmented-adaptive", "augmented-drift-oracle")
     result = run_comparison(identified, plant, profile, n_cycles=args.cycles, seed=args.seed,
                             design=design, sensor_cfg=SensorConfig.default(), cov_draws=draws,
-                            progress=progress, variants=variants, identified_lugre=lugre)
+                            progress=progress, variants=variants,
+                            identified_lugre=lugre if args.friction == "lugre" else None)
     result = result._replace(config={
         **result.config, "identified_source": str(args.params),
         "true_params_source": str(args.true_params or "ctrl.rig.true_rig.default_true_params()"),
