@@ -1151,8 +1151,9 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
             return rows(r, free), J[keep][:, free]
 
     # the residual's program is compiled here first unless it is compiled or compiling
-    # already (a warm-up thread, :func:`warm_output_error`, compiles the Jacobian's first and
-    # this one after it: compiling it here meanwhile takes it off the path)
+    # already (a warm-up thread, :func:`warm_output_error`, compiles it, after the
+    # Jacobian's where that has a program of its own: compiling it here meanwhile takes it
+    # off the path)
     _res.warm(structure, key, jnp.asarray(np.zeros(K)), a)
     struct, held = structure, ()
     free = np.arange(K)

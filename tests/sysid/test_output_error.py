@@ -135,16 +135,22 @@ _LEVELS = oe.OEStructure("levels", "smooth", tuple(f"screw_stribeck[{i}]" for i 
                          + ("screw_stribeck_velocity",))
 
 
-@pytest.mark.slow
-def test_output_error_round_trip_from_a_perturbed_start(rig_log):
+def _levels_fit(rig_log, start_factors, **options):
+    """``_LEVELS`` fitted on the log from the truth times ``start_factors`` (everything else
+    at the truth, smooth law): (the fit, the truth)."""
     log, plant = rig_log
     info = oe.collector_info(log.meta)
     pm = model_params(plant)
-    st = _LEVELS
     truth = np.r_[np.asarray(pm.screw_stribeck), float(pm.screw_stribeck_velocity)]
-    start = dict(zip(st.fitted, truth * np.array([1.4, 0.7, 1.3, 0.6]), strict=True))
-    fit = oe.fit_output_error(log, pm, model_plant(pm, info, "smooth"), st, info=info,
-                              start=start)
+    start = dict(zip(_LEVELS.fitted, truth * np.asarray(start_factors), strict=True))
+    fit = oe.fit_output_error(log, pm, model_plant(pm, info, "smooth"), _LEVELS, info=info,
+                              start=start, **options)
+    return fit, truth
+
+
+@pytest.mark.slow
+def test_output_error_round_trip_from_a_perturbed_start(rig_log):
+    fit, truth = _levels_fit(rig_log, [1.4, 0.7, 1.3, 0.6])
     assert fit.code == IdentCode.SUCCESS, fit.message
     # everything else at the truth: the estimate is within 1 % (the load noise and the
     # window starts leave ~0.1-0.3 %), and within 5 stated std of it
@@ -154,6 +160,18 @@ def test_output_error_round_trip_from_a_perturbed_start(rig_log):
     assert fit.cost < 0.05 * fit.cost0  # from starts 30-40 % off (measured: 0.018)
 
 
+def _compiled_inputs(rig_log, scale, prior_mean, prior_isd):
+    """The compiled residual's arguments for ``_LEVELS`` on the log's windows (smooth law,
+    the truth's other values), its info key and its number of data rows."""
+    log, plant = rig_log
+    info = oe.collector_info(log.meta)
+    pm = model_params(plant)
+    data, _ = oe.oe_data_from_log(log, pm, info)
+    fp = oe._fit_plant(model_plant(pm, info, "smooth"), pm, _LEVELS)
+    a = oe._fit_args(pm, fp, data, scale, prior_mean, prior_isd)
+    return a, oe._info_key(info), 3 * int(np.prod(np.shape(data.mask)))
+
+
 @pytest.mark.slow
 def test_the_jacobian_in_parts_is_the_jacobian_on_all_windows(rig_log):
     """The fit evaluates the Jacobian on equal parts of the windows at once
@@ -161,17 +179,10 @@ def test_the_jacobian_in_parts_is_the_jacobian_on_all_windows(rig_log):
     bit for bit (each window's rows depend on that window alone)."""
     import jax.numpy as jnp
 
-    log, plant = rig_log
-    info = oe.collector_info(log.meta)
-    pm = model_params(plant)
-    st = _LEVELS
-    data, _ = oe.oe_data_from_log(log, pm, info)
-    fp = oe._fit_plant(model_plant(pm, info, "smooth"), pm, st)
-    k = len(st.fitted)
-    a = oe._fit_args(pm, fp, data, np.full(k, 0.2), np.zeros(k), np.zeros(k))
+    st, k = _LEVELS, len(_LEVELS.fitted)
+    a, key, n_data = _compiled_inputs(rig_log, np.full(k, 0.2), np.zeros(k), np.zeros(k))
+    data = a.data
     u = jnp.asarray(np.linspace(-0.3, 0.4, k))
-    key = oe._info_key(info)
-    n_data = 3 * int(np.prod(np.shape(data.mask)))
     parts = oe._window_parts(a, 2)
     assert len(parts) == 2 and all(np.shape(p.data.mask)[0] * 2 == np.shape(data.mask)[0]
                                    for p in parts)
@@ -195,18 +206,11 @@ def test_the_central_differences_match_the_exact_jacobian(rig_log):
     rounding; only the requested columns come back."""
     import jax.numpy as jnp
 
-    log, plant = rig_log
-    info = oe.collector_info(log.meta)
-    pm = model_params(plant)
-    st = _LEVELS
-    data, _ = oe.oe_data_from_log(log, pm, info)
-    fp = oe._fit_plant(model_plant(pm, info, "smooth"), pm, st)
-    k = len(st.fitted)
+    st, k = _LEVELS, len(_LEVELS.fitted)
+    pm = model_params(rig_log[1])
     scale = np.r_[np.asarray(pm.screw_stribeck), float(pm.screw_stribeck_velocity)]
-    a = oe._fit_args(pm, fp, data, scale, 0.9 * scale, 1.0 / (0.1 * scale))
-    key = oe._info_key(info)
+    a, key, n_data = _compiled_inputs(rig_log, scale, 0.9 * scale, 1.0 / (0.1 * scale))
     u = np.linspace(-0.2, 0.3, k)
-    n_data = 3 * int(np.prod(np.shape(data.mask)))
     r0, J0 = (np.asarray(x) for x in oe._res_jac_exact(st, key, jnp.asarray(u), a))
     free = np.array([0, 2, 3])
     r, J = oe._res_jac_central(st, key, u, a, free)
@@ -233,15 +237,8 @@ def test_the_default_and_the_exact_jacobian_reach_the_same_fit(rig_log):
     optimum (the residual is the same; the LM stops within xtol = 1e-8 of it: estimates
     within 1e-6 relative) and the same covariance to the Jacobian's accuracy (std within
     1e-4 relative; 1.3e-6 measured on the 5-cycle log's identify)."""
-    log, plant = rig_log
-    info = oe.collector_info(log.meta)
-    pm = model_params(plant)
-    st = _LEVELS
-    truth = np.r_[np.asarray(pm.screw_stribeck), float(pm.screw_stribeck_velocity)]
-    start = dict(zip(st.fitted, truth * np.array([1.2, 0.9, 1.1, 0.8]), strict=True))
-    fits = {j: oe.fit_output_error(log, pm, model_plant(pm, info, "smooth"), st, info=info,
-                                   start=start, jacobian=j) for j in ("central", "exact")}
-    c, e = fits["central"], fits["exact"]
+    c, e = (_levels_fit(rig_log, [1.2, 0.9, 1.1, 0.8], jacobian=j)[0]
+            for j in ("central", "exact"))
     assert c.code == e.code == IdentCode.SUCCESS, (c.message, e.message)
     np.testing.assert_allclose(c.values, e.values, rtol=1e-6)
     np.testing.assert_allclose(c.std, e.std, rtol=1e-4)
