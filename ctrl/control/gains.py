@@ -177,8 +177,9 @@ def reflected_inertia(params: Params, q) -> np.ndarray:
 def warm_design(params: Params, prefetch: bool = False) -> bool:
     """Compile the single-pose program of :func:`reflected_inertia` (the compile of
     :func:`design_gains`' first call: 2.5 s beside the comparison's compiles in a cold
-    ``hipsim pipeline``) for ``params``' structure, without running it; for a warm-up thread (``ident.core.aot``'s ``warm``; ``prefetch``: also load
-    it where an earlier process compiled it). Returns whether it compiled (or loaded) here."""
+    ``hipsim pipeline``) for ``params``' structure, without running it; for a warm-up
+    thread (``ident.core.aot``'s ``warm``; ``prefetch``: also load it where an earlier
+    process compiled it). Returns whether it compiled (or loaded) here."""
     w = _reflected_inertia.prefetch if prefetch else _reflected_inertia.warm
     return w(params, jnp.asarray(np.zeros(3)))
 

@@ -986,6 +986,7 @@ class OEFit(NamedTuple):
             cost: initial / final sum of squared weighted residuals (data + prior rows);
             rms: (3,) [N m] RMS command residual per screw at the estimate; n_windows;
             elapsed_s: wall time [s].
+        jacobian: how the Jacobians were taken (one of :data:`JACOBIANS`).
     """
 
     structure: OEStructure
@@ -1004,6 +1005,16 @@ class OEFit(NamedTuple):
     rms: np.ndarray
     n_windows: int
     elapsed_s: float
+    jacobian: str = "central"
+
+
+JACOBIAN_TEXT = {
+    "central": f"central differences of the compiled residual (step {CENTRAL_STEP:g} in the "
+               "log values)",
+    "exact": "exact, forward mode through the closed-loop rollout",
+    "fd": f"forward differences (step {FD_STEP:g} in the log values)",
+}
+"""How a report names each of :data:`JACOBIANS`."""
 
 
 def _covariance(J, r, vals, data: OEData, n_prior_rows: int):
@@ -1213,7 +1224,8 @@ def fit_output_error(log, params: Params, plant: PlantConfig, structure: OEStruc
     return OEFit(structure=struct, names=names, values=values, std=std,
                  rel_std_cr=rel_cr_all, held=held, params=p_fit, plant=pl_fit, code=code,
                  message=msg, iterations=n_jac, cost0=c0, cost=c1, rms=rms,
-                 n_windows=data.n_windows, elapsed_s=time.perf_counter() - t0)
+                 n_windows=data.n_windows, elapsed_s=time.perf_counter() - t0,
+                 jacobian=jacobian)
 
 
 def _fit_plant(plant: PlantConfig, params: Params, structure: OEStructure) -> PlantConfig:

@@ -361,8 +361,12 @@ def reversal_markdown(rr, true_params=None, true_plant=None) -> str:
         msg = str(rr.oe.message)
         if "Jacobian" not in msg:
             msg += f" ({int(rr.oe.iterations)} Jacobian evaluations)"
-        lines += [f"Fit (code {name or code}, {float(rr.oe.elapsed_s):.1f} s): {msg}. RMS "
-                  f"command residual per screw at the estimate: {rms} mN m.", ""]
+        from ctrl.sysid.output_error import JACOBIAN_TEXT
+
+        jac = getattr(rr.oe, "jacobian", None)
+        how = f" Jacobians: {JACOBIAN_TEXT.get(jac, jac)}." if jac else ""
+        lines += [f"Fit (code {name or code}, {float(rr.oe.elapsed_s):.1f} s): {msg}.{how} "
+                  f"RMS command residual per screw at the estimate: {rms} mN m.", ""]
     if rr.validation:
         lines += ["### Held-out validation by simulation", ""] + _validation_table(rr)
         lines += ["", _paper_sentence(rr), ""]
@@ -385,7 +389,9 @@ def reversal_json(rr) -> dict:
     Returns:
         dict with ``schema``, ``structure``, the output-error fit (``names``, ``values``,
         ``std``, ``rel_std_cr`` [1], ``held``, ``code`` (int), ``code_name``, ``message``,
-        ``iterations``, ``n_windows``, ``elapsed_s`` [s], ``rms`` [N m]; None / empty for
+        ``iterations``, ``jacobian`` (how the Jacobians were taken: ``"central"``,
+        ``"exact"`` or ``"fd"``), ``n_windows``, ``elapsed_s`` [s], ``rms`` [N m]; None /
+        empty for
         ``smooth``), ``model`` (the identified static screw friction and LuGre values, SI),
         ``torque_gain`` [1], ``replay_std`` [N m], ``validation`` (label -> ``n_samples``,
         ``nrms_total``, ``nrms``, ``nrms_reversal`` [1], ``reversal_max_pct`` [%]),
@@ -398,13 +404,14 @@ def reversal_json(rr) -> dict:
         out.update(names=list(oe.names), values=_plain(_f3(oe.values)),
                    std=_plain(_f3(oe.std)), rel_std_cr=_plain(_f3(oe.rel_std_cr)),
                    held=list(oe.held), code=code, code_name=name, message=str(oe.message),
-                   iterations=int(oe.iterations), n_windows=int(oe.n_windows),
+                   iterations=int(oe.iterations), jacobian=getattr(oe, "jacobian", None),
+                   n_windows=int(oe.n_windows),
                    elapsed_s=_finite(oe.elapsed_s),
                    rms=_plain(_f3(oe.rms)) if getattr(oe, "rms", None) is not None else None)
     else:
         out.update(names=[], values=[], std=[], rel_std_cr=[], held=[], code=None,
                    code_name=None, message="no output-error stage (structure 'smooth')",
-                   iterations=0, n_windows=0, elapsed_s=None, rms=None)
+                   iterations=0, jacobian=None, n_windows=0, elapsed_s=None, rms=None)
     p = rr.params
     model = {k: _plain(np.asarray(getattr(p, k))) for k in (
         "screw_coulomb", "screw_stribeck", "screw_stribeck_velocity", "screw_width",

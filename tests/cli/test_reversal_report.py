@@ -48,6 +48,7 @@ class FakeOE(NamedTuple):
     elapsed_s: float
     params: object
     plant: object
+    jacobian: str = "central"
 
 
 class FakeRun(NamedTuple):
@@ -98,7 +99,7 @@ def rr():
                         "(relative Cramer-Rao std > 0.25), held at the start value: "
                         "screw_width",
                 iterations=7, rms=np.array([6e-3, 7e-3, 6.5e-3]), n_windows=12, elapsed_s=3.5,
-                params=params, plant=plant)
+                params=params, plant=plant, jacobian="central")
     inverse = SimpleNamespace(methods=("ls",), fits={"ls": SimpleNamespace(params=inv_params)},
                               config={"min_screw_speed_rad_s": 10.0, "holdout_cycles": 2,
                                       "log_cycles": 6})
@@ -123,6 +124,7 @@ def test_markdown_table_names_and_held(rr):
     assert len(held_rows) == 1 and "held: not identifiable from this log" in held_rows[0]
     assert md.count("held: not identifiable from this log") == 1
     assert "12 windows" in md and "19-27 %" in md
+    assert "Jacobians: central differences of the compiled residual (step 0.001" in md
     assert "| inverse model |" in md and "| stribeck |" in md
     header = next(line for line in md.splitlines() if line.startswith("| parameter"))
     assert "truth" not in header and "inside" not in header  # no truth given
@@ -157,6 +159,7 @@ def test_json_round_trip_without_nan(rr):
                                   np.delete(rr.oe.std, k))
     np.testing.assert_array_equal(back["rel_std_cr"], rr.oe.rel_std_cr)
     assert back["n_windows"] == 12 and back["iterations"] == 7
+    assert back["jacobian"] == "central"
     np.testing.assert_array_equal(back["torque_gain"], rr.torque_gain)
     v = back["validation"]["inverse model"]
     assert v["nrms_reversal"][2] is None and v["reversal_max_pct"][:2] == [30.0, 25.0]
