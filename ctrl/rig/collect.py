@@ -24,7 +24,7 @@ from ident.model.profiles import Profile
 from ident.model.transmission import lead_per_radian, screw_state
 
 __all__ = ["CollectState", "collect_pd", "collect_pd_step", "collect_gains", "collect_pd_info",
-           "collect_pd_from_info", "reflected_inertia"]
+           "collect_pd_from_info", "collector_fields", "reflected_inertia"]
 
 
 class CollectState(NamedTuple):
@@ -184,11 +184,10 @@ def collect_pd(params: Params, kp, kd, velocity_cutoff_hz: float = 200.0,
     return Controller(init=_Init(impl), update=_Update(impl), name="collect-pd")
 
 
-def collect_pd_from_info(params: Params, info: dict, source: str = "collector") -> Controller:
-    """The :func:`collect_pd` controller that :func:`collect_pd_info` described (a log's
-    sidecar ``extra.collector``): the same gains, velocity-filter pole and period, bit for
-    bit (JSON keeps every float exactly), with ``params`` for the inverse kinematics of the
-    reference (the nominal parameters, as :func:`ctrl.rig.true_rig.default_collector` uses).
+def collector_fields(info: dict, source: str = "collector"):
+    """The gains and filter that :func:`collect_pd_info` wrote (a log's sidecar
+    ``extra.collector``), checked: (kp (3,) [N m/rad], kd (3,) [N m s/rad], alpha [1],
+    dt [s]) as float64, the same bits (JSON keeps every float exactly).
 
     Raises:
         ValueError: a missing or malformed field (named with ``source``).
@@ -211,6 +210,19 @@ def collect_pd_from_info(params: Params, info: dict, source: str = "collector") 
     if not (0.0 <= alpha < 1.0 and dt > 0 and math.isfinite(dt)):
         raise ValueError(f"{source}: expected 0 <= velocity_filter_alpha < 1 and "
                          f"control_period_s > 0, got {alpha!r} and {dt!r}")
+    return kp, kd, alpha, dt
+
+
+def collect_pd_from_info(params: Params, info: dict, source: str = "collector") -> Controller:
+    """The :func:`collect_pd` controller that :func:`collect_pd_info` described (a log's
+    sidecar ``extra.collector``): the same gains, velocity-filter pole and period, bit for
+    bit (:func:`collector_fields`), with ``params`` for the inverse kinematics of the
+    reference (the nominal parameters, as :func:`ctrl.rig.true_rig.default_collector` uses).
+
+    Raises:
+        ValueError: a missing or malformed field (named with ``source``).
+    """
+    kp, kd, alpha, dt = collector_fields(info, source)
     impl = _CollectPD(kp=tuple(kp.tolist()), kd=tuple(kd.tolist()), alpha=alpha, dt=dt,
                       frozen_params=_freeze(params))
     return Controller(init=_Init(impl), update=_Update(impl), name="collect-pd")

@@ -55,7 +55,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from ctrl.rig.collect import CollectState, collect_pd_step
+from ctrl.rig.collect import CollectState, collect_pd_step, collector_fields
 from ctrl.rig.plant import PlantConfig, plant_integrate
 from ident.core.aot import exported_jit
 from ident.core.transfer import to_device
@@ -135,26 +135,15 @@ def collector_info(meta: dict, source: str = "log") -> CollectorInfo:
             "velocity filter and period, as ctrl.rig.collect.collect_pd_info writes them); "
             "output-error identification replays that controller and cannot run without it")
     plant = (extra or {}).get("plant") or {}
-    try:
-        kp = np.asarray(col["kp_Nm_per_rad"], dtype=np.float64).reshape(3)
-        kd = np.asarray(col["kd_Nms_per_rad"], dtype=np.float64).reshape(3)
-        alpha = float(col["velocity_filter_alpha"])
-        dt = float(col["control_period_s"])
-    except (KeyError, TypeError, ValueError) as e:
-        raise ValueError(f"{source}: sidecar 'extra.collector': expected kp_Nm_per_rad and "
-                         f"kd_Nms_per_rad (3 numbers each), velocity_filter_alpha and "
-                         f"control_period_s (numbers): {e}") from None
+    kp, kd, alpha, dt = collector_fields(col, f"{source}: sidecar 'extra.collector'")
     delay = plant.get("delay")
     if isinstance(delay, bool) or not isinstance(delay, int) or delay < 0:
         raise ValueError(f"{source}: sidecar 'extra.plant.delay': expected the command delay "
                          f"in samples (an integer >= 0), got {delay!r}")
     limit = float(plant.get("torque_limit", math.inf))
-    ok = (np.all(np.isfinite(np.r_[kp, kd])) and np.all(kp >= 0) and np.all(kd >= 0)
-          and 0 <= alpha < 1 and dt > 0 and limit > 0)
-    if not ok:
-        raise ValueError(f"{source}: sidecar 'extra.collector': gains must be finite and >= 0, "
-                         f"0 <= alpha < 1, period > 0; got kp={kp.tolist()}, kd={kd.tolist()}, "
-                         f"alpha={alpha}, period={dt}")
+    if not limit > 0:
+        raise ValueError(f"{source}: sidecar 'extra.plant.torque_limit': expected > 0 N m, "
+                         f"got {limit}")
     return CollectorInfo(kp=kp, kd=kd, alpha=alpha, dt=dt, delay=int(delay),
                          torque_limit=limit)
 

@@ -296,6 +296,25 @@ def test_identify_reversals_refuses_an_unknown_structure_and_a_log_without_the_p
         identify_reversals(dataclasses.replace(log, meta=meta), structure="stribeck")
 
 
+def test_collector_info_names_a_malformed_sidecar_field():
+    """The sidecar's collection PD is read with ``ctrl.rig.collect.collector_fields`` (the
+    parser the validation run's controller uses), the plant's delay and torque limit here."""
+    col = {"kp_Nm_per_rad": [10.0, 10.0, 10.0], "kd_Nms_per_rad": [0.1, 0.1, 0.1],
+           "velocity_filter_alpha": 0.5, "control_period_s": 1e-3}
+    meta = {"extra": {"collector": col, "plant": {"delay": 1, "torque_limit": 5.0}}}
+    info = oe.collector_info(meta, "log.json")
+    assert info.delay == 1 and info.torque_limit == 5.0 and info.dt == 1e-3
+    bad = copy.deepcopy(meta)
+    bad["extra"]["collector"]["kp_Nm_per_rad"] = [10.0, float("nan"), 10.0]
+    with pytest.raises(ValueError, match=r"log\.json: sidecar 'extra\.collector': "
+                                         r"kp_Nm_per_rad: expected 3 finite gains >= 0"):
+        oe.collector_info(bad, "log.json")
+    bad = copy.deepcopy(meta)
+    bad["extra"]["plant"]["torque_limit"] = 0.0
+    with pytest.raises(ValueError, match=r"log\.json: sidecar 'extra\.plant\.torque_limit'"):
+        oe.collector_info(bad, "log.json")
+
+
 def test_reference_rates_from_the_profile_or_sixth_order_differences():
     """The PD replay needs the reference rates, which logs do not hold: exact from a named
     built-in profile, else sixth-order differences, whose error on the ISO reference at 1 kHz
