@@ -451,24 +451,25 @@ def warm_comparison(identified: Params, true_plant_cfg: PlantConfig, profile: Pr
     pl = _plan(identified, true_plant_cfg, profile, n_cycles, seed, design, sensor_cfg,
                draws, variants, warmup_s, identified_lugre)
     m = _chunk_size(pl.n)
+    w = (lambda f: f.prefetch) if prefetch else (lambda f: f.warm)
     ok = True
     lanes = programs in ("all", "lanes") and pl.lanes is not None
     bank = programs in ("all", "bank") and bool(pl.bank)
     for progs in ([_lanes_programs(pl)] if lanes else []) + (
             [_bank_programs(pl)] if bank else []):
         init, chunk, head, tail = progs
-        ok &= (init.prefetch if prefetch else init.warm)(*head)
+        ok &= w(init)(*head)
         carry = init(*head)  # the start state (its program is compiled now: microseconds)
         # k0: a Python int, as _chunked's
-        ok &= (chunk.prefetch if prefetch else chunk.warm)(*head, carry, 0, m, *tail)
+        ok &= w(chunk)(*head, carry, 0, m, *tail)
     if programs in ("lanes", "bank"):
         return ok
     # the feedforward mismatch along the first variant's reference ((n, 3) and (n,) host
     # arrays, as the runs return them)
     plant = pl.args[0]
     z3, z1 = np.zeros((pl.n, 3)), np.zeros(pl.n)
-    mm = _mismatch_arrays.prefetch if prefetch else _mismatch_arrays.warm
-    ok &= mm(pl.identified, static_params(plant), jnp.asarray(pl.design.kp), z3, z3, z3, z1)
+    ok &= w(_mismatch_arrays)(pl.identified, static_params(plant), jnp.asarray(pl.design.kp),
+                              z3, z3, z3, z1)
     return ok
 
 
