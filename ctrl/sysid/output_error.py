@@ -763,7 +763,8 @@ at 1e-3, 7.7e-6 at 1e-4 and 7.7e-5 at 1e-5 (noise) and 6.9e-6 at 3e-3 (truncatio
 @functools.lru_cache(maxsize=1)
 def _eval_pool() -> ThreadPoolExecutor:
     """The worker threads that evaluate the compiled residual at several points at once (the
-    central differences and the nuisance Jacobian; one pool per process, made on use)."""
+    central differences and the nuisance Jacobian) and a Jacobian's window parts (one pool
+    per process, made on use)."""
     return ThreadPoolExecutor(min(4, os.cpu_count() or 1), thread_name_prefix="hipsim-res")
 
 
@@ -820,12 +821,6 @@ hands every time step's small kernels between them: the default pipeline's 72 wi
 257-280 ms in two parts of 36 against 328-520 ms whole (three or four parts: 328-436 ms;
 the residual alone, about a tenth of the work, is faster whole: 39-43 against 58-70 ms)."""
 
-@functools.lru_cache(maxsize=1)
-def _parts_pool() -> ThreadPoolExecutor:
-    """The worker threads that evaluate the Jacobian's parts (one per process, made on use)."""
-    return ThreadPoolExecutor(JACOBIAN_PARTS, thread_name_prefix="hipsim-jacobian")
-
-
 def _jacobian_parts() -> int:
     return JACOBIAN_PARTS if (os.cpu_count() or 1) >= JACOBIAN_PARTS else 1
 
@@ -851,7 +846,8 @@ def _res_jac_parts(rj, struct, key, u, parts: list[_Args], n_data: int):
     if len(parts) == 1:
         r, J = rj(struct, key, u, parts[0])
         return np.asarray(r), np.asarray(J)
-    outs = list(_parts_pool().map(
+    # (the residuals' pool: it has at least JACOBIAN_PARTS threads where parts are used)
+    outs = list(_eval_pool().map(
         lambda p: tuple(np.asarray(x) for x in rj(struct, key, u, p)), parts))
     h = n_data // len(parts)
     r = np.concatenate([o[0][:h] for o in outs] + [outs[0][0][h:]])
